@@ -1,0 +1,348 @@
+//! Command-line interface: argument parsing and the thin glue from commands to the library.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use nalgebra::Vector3;
+use serde_json::json;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+use crate::control::bws::BwsControllerKind;
+use crate::control::limb3::Limb3ControllerConfig;
+use crate::control::trajectory::Limb3Trajectory;
+use crate::device::sim::bws::BwsSimConfig;
+use crate::device::sim::disturbance::DisturbanceSpec;
+use crate::model::limb3::{Limb3, Limb3Params};
+use crate::scenario::bws::{run_bws, BwsSample, BwsScenario};
+use crate::scenario::experiments;
+use crate::scenario::files::{self, FileError};
+use crate::scenario::limb3::{
+    record_reference, run_limb3, Limb3Sample, Limb3Scenario, ScenarioError,
+};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "rehab-console",
+    version,
+    about = "Rehabilitation robot console: models, controllers and simulators of the two seed devices"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Rigid-body dynamics of the default limb at one state, as JSON.
+    Dynamics(DynamicsArgs),
+    /// Closed-loop simulation of one device, as CSV samples or a JSON summary.
+    #[command(subcommand)]
+    Simulate(SimulateCommand),
+    /// Runs the seeds' experiments and prints the comparison tables (Markdown).
+    Experiments(ExperimentsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct DynamicsArgs {
+    /// Joint angles hip,knee,ankle (rad).
+    #[arg(long, value_parser = parse_triplet, allow_hyphen_values = true)]
+    pub q: [f64; 3],
+    /// Joint speeds (rad/s).
+    #[arg(long, value_parser = parse_triplet, allow_hyphen_values = true)]
+    pub qd: [f64; 3],
+    /// Joint accelerations (rad/s^2).
+    #[arg(long, value_parser = parse_triplet, allow_hyphen_values = true)]
+    pub qdd: [f64; 3],
+}
+
+#[derive(Debug, Subcommand)]
+pub enum SimulateCommand {
+    /// The body-weight-support unit (variants 1-3 of the seed).
+    Bws(SimulateBwsArgs),
+    /// The 3-DOF limb robot replaying a trajectory.
+    Limb3(SimulateLimb3Args),
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum BwsControllerArg {
+    /// PD plus dynamics compensation (eq. 8).
+    Pdc,
+    /// Plain PD (the PD part alone).
+    Pd,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum PlantArg {
+    /// The plant is exactly the controller's model (the seed's simulation).
+    Nominal,
+    /// The documented mismatch with sensor noise.
+    Mismatched,
+}
+
+#[derive(Debug, Args)]
+pub struct OutputArgs {
+    /// Write CSV here instead of standard output.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object of metrics instead of samples.
+    #[arg(long)]
+    pub summary: bool,
+    /// Simulated time in seconds.
+    #[arg(long, default_value_t = 3.0, value_parser = parse_duration)]
+    pub duration: f64,
+}
+
+#[derive(Debug, Args)]
+pub struct SimulateBwsArgs {
+    /// 1: eq. 20, F = 0; 2: eq. 20, F = 300 N; 3: eq. 21, F = 300 N.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=3))]
+    pub variant: u8,
+    #[arg(long, value_enum, default_value_t = BwsControllerArg::Pdc)]
+    pub controller: BwsControllerArg,
+    #[command(flatten)]
+    pub output: OutputArgs,
+    /// Control-law rate in Hz (the seed's gains need >= 20 kHz).
+    #[arg(long, default_value_t = 20_000.0, value_parser = parse_rate)]
+    pub rate: f64,
+    /// Rate of the CSV rows in Hz (the law runs at --rate either way).
+    #[arg(long, default_value_t = 1000.0, value_parser = parse_rate)]
+    pub sample_rate: f64,
+    #[arg(long, value_enum, default_value_t = PlantArg::Nominal)]
+    pub plant: PlantArg,
+}
+
+#[derive(Debug, Args)]
+pub struct SimulateLimb3Args {
+    #[arg(long, value_parser = ["pffc", "pid", "pdg"])]
+    pub controller: String,
+    /// A named trajectory (gait, hip-sine, sine) or a CSV (t,hip,knee,ankle) / JSON file.
+    #[arg(long)]
+    pub trajectory: String,
+    #[arg(long, default_value = "none", value_parser = ["none", "100g", "200g", "500g", "push"])]
+    pub load: String,
+    /// Link the load acts on.
+    #[arg(long, default_value = "hip", value_parser = ["hip", "knee", "ankle"])]
+    pub load_link: String,
+    #[command(flatten)]
+    pub output: OutputArgs,
+    /// Save this run's torques as the reference for later runs (the seed's Set 2).
+    #[arg(long)]
+    pub save_reference: Option<PathBuf>,
+    /// Reference torques from an unloaded run: tau_R for PFFC, and the torque-error metric.
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    /// Seed of the simulated sensors' noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Args)]
+pub struct ExperimentsArgs {
+    /// Also write the tables to this file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Error)]
+pub enum CliError {
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("writing output: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("writing CSV: {0}")]
+    Csv(#[from] csv::Error),
+    #[error("encoding JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error("--trajectory {0:?} is neither a named trajectory ({names}) nor an existing file", names = Limb3Trajectory::NAMES.join(", "))]
+    UnknownTrajectory(String),
+    #[error("the inertia matrix is not positive definite at this state")]
+    Singular,
+    #[error("--save-reference and --reference together would overwrite the reference being used")]
+    ReferenceConflict,
+}
+
+pub fn parse_triplet(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!(
+            "expected three comma-separated numbers (hip,knee,ankle), got {} in {s:?}",
+            parts.len()
+        ));
+    }
+    let mut out = [0.0; 3];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        let v: f64 = p.parse().map_err(|_| format!("{p:?} is not a number"))?;
+        if !v.is_finite() {
+            return Err(format!("{p:?} is not a finite number"));
+        }
+        *o = v;
+    }
+    Ok(out)
+}
+
+fn parse_positive(s: &str, max: f64, what: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if !(v.is_finite() && v > 0.0 && v <= max) {
+        return Err(format!("{what} must be in (0, {max}], got {s}"));
+    }
+    Ok(v)
+}
+
+fn parse_duration(s: &str) -> Result<f64, String> {
+    parse_positive(s, 3600.0, "duration in seconds")
+}
+
+fn parse_rate(s: &str) -> Result<f64, String> {
+    parse_positive(s, 1.0e6, "rate in Hz")
+}
+
+fn joint_index(name: &str) -> usize {
+    crate::model::limb3::JOINT_NAMES
+        .iter()
+        .position(|j| *j == name)
+        .unwrap_or(0)
+}
+
+pub fn run(cli: Cli) -> Result<(), CliError> {
+    match cli.command {
+        Command::Dynamics(args) => dynamics(&args),
+        Command::Simulate(SimulateCommand::Bws(args)) => simulate_bws(&args),
+        Command::Simulate(SimulateCommand::Limb3(args)) => simulate_limb3(&args),
+        Command::Experiments(args) => {
+            let report = experiments::run_all(&mut std::io::stderr())?;
+            print!("{report}");
+            if let Some(path) = args.out {
+                std::fs::write(&path, &report)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn dynamics(args: &DynamicsArgs) -> Result<(), CliError> {
+    let model = Limb3::new(Limb3Params::default());
+    let (q, qd, qdd) = (
+        Vector3::from(args.q),
+        Vector3::from(args.qd),
+        Vector3::from(args.qdd),
+    );
+    let m = model.mass_matrix(&q);
+    if m.cholesky().is_none() {
+        return Err(CliError::Singular);
+    }
+    let rows: Vec<[f64; 3]> = (0..3).map(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]]).collect();
+    let coriolis: [f64; 3] = model.coriolis(&q, &qd).into();
+    let gravity: [f64; 3] = model.gravity(&q).into();
+    let tau: [f64; 3] = model.inverse_dynamics(&q, &qd, &qdd).into();
+    let out = json!({"M": rows, "coriolis": coriolis, "gravity": gravity, "tau": tau});
+    println!("{}", serde_json::to_string(&out)?);
+    Ok(())
+}
+
+fn csv_sink(out: &Option<PathBuf>) -> Result<csv::Writer<Box<dyn Write>>, CliError> {
+    let sink: Box<dyn Write> = match out {
+        Some(path) => Box::new(std::io::BufWriter::new(std::fs::File::create(path)?)),
+        None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
+    };
+    Ok(csv::Writer::from_writer(sink))
+}
+
+fn simulate_bws(args: &SimulateBwsArgs) -> Result<(), CliError> {
+    let kind = match args.controller {
+        BwsControllerArg::Pdc => BwsControllerKind::PdCompensated,
+        BwsControllerArg::Pd => BwsControllerKind::Pd,
+    };
+    // The variant range is enforced by clap; 1 is only the type's fallback.
+    let mut scenario = BwsScenario::variant(args.variant, kind).unwrap_or_else(|| {
+        BwsScenario::variant(1, kind).unwrap_or_else(|| unreachable!("variant 1 exists"))
+    });
+    scenario.duration_s = args.output.duration;
+    scenario.control_rate_hz = args.rate;
+    if let PlantArg::Mismatched = args.plant {
+        scenario.sim = BwsSimConfig::mismatched();
+    }
+    if args.output.summary {
+        let summary = run_bws(&scenario, usize::MAX, |_| {});
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
+    }
+    let decimation = (args.rate / args.sample_rate).round().max(1.0) as usize;
+    let mut w = csv_sink(&args.output.out)?;
+    w.write_record(BwsSample::CSV_HEADER)?;
+    let mut failure = None;
+    run_bws(&scenario, decimation, |s| {
+        if failure.is_none() {
+            failure = files::write_number_row(&mut w, &s.csv_record()).err();
+        }
+    });
+    if let Some(e) = failure {
+        return Err(e.into());
+    }
+    w.flush()?;
+    Ok(())
+}
+
+fn limb3_trajectory(spec: &str, duration_s: f64) -> Result<Limb3Trajectory, CliError> {
+    if let Some(t) = Limb3Trajectory::named(spec, duration_s) {
+        return Ok(t);
+    }
+    let path = Path::new(spec);
+    if !path.exists() {
+        return Err(CliError::UnknownTrajectory(spec.to_string()));
+    }
+    Ok(files::read_trajectory(path)?)
+}
+
+fn simulate_limb3(args: &SimulateLimb3Args) -> Result<(), CliError> {
+    if args.save_reference.is_some() && args.save_reference == args.reference {
+        return Err(CliError::ReferenceConflict);
+    }
+    let controller = Limb3ControllerConfig::from_name(&args.controller)
+        .unwrap_or(Limb3ControllerConfig::Pffc(Default::default()));
+    let trajectory = limb3_trajectory(&args.trajectory, args.output.duration)?;
+    let mut scenario = Limb3Scenario::new(controller, trajectory, args.output.duration);
+    scenario.sim.seed = args.seed;
+    scenario.sim.disturbances =
+        DisturbanceSpec::named(&args.load, joint_index(&args.load_link)).unwrap_or_default();
+    if let Some(path) = &args.reference {
+        scenario.reference = Some(files::read_reference(path)?);
+    }
+
+    let mut reference = crate::scenario::limb3::ReferenceTorque::default();
+    let keep_reference = args.save_reference.is_some();
+    let summary = if args.output.summary {
+        if keep_reference {
+            let (summary, r) = record_reference(&scenario)?;
+            reference = r;
+            summary
+        } else {
+            run_limb3(&scenario, |_| {})?
+        }
+    } else {
+        let mut w = csv_sink(&args.output.out)?;
+        w.write_record(Limb3Sample::csv_header())?;
+        let mut failure = None;
+        let summary = run_limb3(&scenario, |s| {
+            if keep_reference {
+                reference.push_sample(s);
+            }
+            if failure.is_none() {
+                failure = files::write_number_row(&mut w, &s.csv_record()).err();
+            }
+        })?;
+        if let Some(e) = failure {
+            return Err(e.into());
+        }
+        w.flush()?;
+        summary
+    };
+    if let Some(path) = &args.save_reference {
+        files::write_reference(path, &reference)?;
+    }
+    if args.output.summary {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(())
+}

@@ -1,0 +1,341 @@
+//! The simulated limb robot: the true plant (which differs from the controller's nominal
+//! model), RK4 sub-steps inside each control tick, quantised encoders, noisy saturating load
+//! cells, saturating drives and scripted external loads.
+//!
+//! Sub-step: the stiffest term is the friction slope at rest, `T_m / v_eps`, acting on the
+//! smallest effective inertia (the foot, about 2e-3 kg m^2): with the defaults that is an
+//! eigenvalue of about 5e3 1/s, so 4 sub-steps per 1 kHz tick (h = 250 us, |lambda h| ~ 1.3)
+//! sit well inside RK4's stability interval (2.78), and halving h changes a 10 s run by less
+//! than the encoder resolution (tested).
+
+use nalgebra::{Vector2, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::disturbance::{Disturbance, DisturbanceSpec};
+use super::integrator::rk4_step;
+use crate::control::limb3::DriveLimits;
+use crate::control::trajectory::Limb3Trajectory;
+use crate::device::Limb3Sensors;
+use crate::model::limb3::{Limb3, Limb3Params, LinkPoint};
+use crate::model::STANDARD_GRAVITY;
+
+#[derive(Debug, Error, PartialEq)]
+pub enum SimError {
+    #[error("link {index}: {what} must be a positive finite number")]
+    BadLink { index: usize, what: &'static str },
+    #[error("disturbance {index}: link {link} does not exist (0 hip, 1 knee, 2 ankle)")]
+    BadDisturbanceLink { index: usize, link: usize },
+    #[error("disturbance {index}: a guiding hand needs a target trajectory")]
+    HandWithoutTarget { index: usize },
+    #[error("{0} must be positive")]
+    NotPositive(&'static str),
+}
+
+/// Everything that defines a simulated limb robot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Limb3SimConfig {
+    /// The true plant, deliberately not the controller's nominal model.
+    pub plant: Limb3Params,
+    /// Where each link's load cell (and any load on that link) sits.
+    pub cuffs: [LinkPoint; 3],
+    /// Output encoder resolution, Table 2 ("motor speed after gear").
+    pub encoder_counts_per_rev: [f64; 3],
+    /// Table 2: 10 / 5 / 5 kg load cells.
+    pub load_cell_full_scale_n: [f64; 3],
+    /// Standard deviation of each load cell's noise, per axis.
+    pub load_cell_noise_n: [f64; 3],
+    pub drive_limits: DriveLimits,
+    /// RK4 sub-steps per control tick.
+    pub substeps: u32,
+    pub seed: u64,
+    pub disturbances: Vec<DisturbanceSpec>,
+}
+
+impl Default for Limb3SimConfig {
+    fn default() -> Self {
+        Self {
+            plant: default_plant_mismatch(),
+            cuffs: [
+                LinkPoint {
+                    link: 0,
+                    distance_m: 0.20,
+                },
+                LinkPoint {
+                    link: 1,
+                    distance_m: 0.20,
+                },
+                LinkPoint {
+                    link: 2,
+                    distance_m: 0.12,
+                },
+            ],
+            encoder_counts_per_rev: [160_000.0, 920_200.0, 920_200.0],
+            load_cell_full_scale_n: [
+                10.0 * STANDARD_GRAVITY,
+                5.0 * STANDARD_GRAVITY,
+                5.0 * STANDARD_GRAVITY,
+            ],
+            // About 0.05 % of full scale, typical of a strain-gauge cell on a 24-bit ADC.
+            load_cell_noise_n: [0.05, 0.025, 0.025],
+            drive_limits: DriveLimits::default(),
+            substeps: 4,
+            seed: 1,
+            disturbances: Vec::new(),
+        }
+    }
+}
+
+/// The documented default mismatch between the real limb and the nominal model: links 8 %,
+/// 5 % and 10 % heavier (cuffs, straps, cabling the CAD model leaves out) and friction 30 %
+/// higher than assumed; lengths are as built.
+pub fn default_plant_mismatch() -> Limb3Params {
+    let mut p = Limb3Params::default();
+    for (link, factor) in p.links.iter_mut().zip([1.08, 1.05, 1.10]) {
+        link.mass_kg *= factor;
+        link.inertia_kgm2 *= factor;
+    }
+    for f in p.friction.iter_mut() {
+        *f = f.scaled(1.3);
+    }
+    p
+}
+
+pub struct Limb3Sim {
+    config: Limb3SimConfig,
+    plant: Limb3,
+    disturbances: Vec<Disturbance>,
+    /// Hanging masses at each cuff (already part of `plant`); the load cell feels their
+    /// weight and inertia.
+    payload_kg: [f64; 3],
+    q: Vector3<f64>,
+    qd: Vector3<f64>,
+    qdd: Vector3<f64>,
+    time_s: f64,
+    applied_torque_nm: [f64; 3],
+    rng: ChaCha8Rng,
+}
+
+impl Limb3Sim {
+    /// A robot at rest or moving with `(q0, qd0)`; `target` is what a guiding hand follows.
+    pub fn new(
+        config: Limb3SimConfig,
+        target: Option<&Limb3Trajectory>,
+        q0: [f64; 3],
+        qd0: [f64; 3],
+    ) -> Result<Self, SimError> {
+        validate(&config)?;
+        let mut plant_params = config.plant;
+        let mut payload_kg = [0.0; 3];
+        let mut disturbances = Vec::new();
+        for (index, spec) in config.disturbances.iter().enumerate() {
+            if let DisturbanceSpec::HangingMass { link, mass_kg } = spec {
+                payload_kg[*link] += mass_kg;
+                let at = config.cuffs[*link].distance_m;
+                plant_params.links[*link] = plant_params.links[*link].with_point_mass(*mass_kg, at);
+            } else {
+                disturbances.push(
+                    Disturbance::prepare(spec, target)
+                        .ok_or(SimError::HandWithoutTarget { index })?,
+                );
+            }
+        }
+        let rng = ChaCha8Rng::seed_from_u64(config.seed);
+        let mut sim = Self {
+            plant: Limb3::new(plant_params),
+            config,
+            disturbances,
+            payload_kg,
+            q: Vector3::from(q0),
+            qd: Vector3::from(qd0),
+            qdd: Vector3::zeros(),
+            time_s: 0.0,
+            applied_torque_nm: [0.0; 3],
+            rng,
+        };
+        sim.qdd = sim.acceleration(0.0, &sim.q.clone(), &sim.qd.clone());
+        Ok(sim)
+    }
+
+    pub fn config(&self) -> &Limb3SimConfig {
+        &self.config
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// True (unquantised) state, for analysis.
+    pub fn state(&self) -> ([f64; 3], [f64; 3]) {
+        (self.q.into(), self.qd.into())
+    }
+
+    /// Torque the drives actually produced in the last step (after saturation).
+    pub fn applied_torque_nm(&self) -> [f64; 3] {
+        self.applied_torque_nm
+    }
+
+    /// Holds the drive command for `dt` and integrates the plant over it.
+    pub fn step(&mut self, torque_command_nm: [f64; 3], dt: f64) {
+        let (tau, _) = self.config.drive_limits.clamp(torque_command_nm);
+        self.applied_torque_nm = tau;
+        let n = self.config.substeps.max(1);
+        let h = dt / f64::from(n);
+        let mut y = [
+            self.q[0], self.q[1], self.q[2], self.qd[0], self.qd[1], self.qd[2],
+        ];
+        for k in 0..n {
+            let t0 = self.time_s + f64::from(k) * h;
+            y = rk4_step(t0, &y, h, |t, y| {
+                let q = Vector3::new(y[0], y[1], y[2]);
+                let qd = Vector3::new(y[3], y[4], y[5]);
+                let qdd = self.acceleration_with(t, &q, &qd, &tau);
+                [y[3], y[4], y[5], qdd[0], qdd[1], qdd[2]]
+            });
+        }
+        self.time_s += dt;
+        self.q = Vector3::new(y[0], y[1], y[2]);
+        self.qd = Vector3::new(y[3], y[4], y[5]);
+        self.qdd = self.acceleration(self.time_s, &self.q.clone(), &self.qd.clone());
+    }
+
+    fn acceleration(&self, t: f64, q: &Vector3<f64>, qd: &Vector3<f64>) -> Vector3<f64> {
+        self.acceleration_with(t, q, qd, &self.applied_torque_nm)
+    }
+
+    fn acceleration_with(
+        &self,
+        t: f64,
+        q: &Vector3<f64>,
+        qd: &Vector3<f64>,
+        tau: &[f64; 3],
+    ) -> Vector3<f64> {
+        let forces = self.disturbance_forces(t, q, qd);
+        let mut total = Vector3::from(*tau);
+        for (cuff, f) in self.config.cuffs.iter().zip(forces.iter()) {
+            total += self.plant.joint_torque_from_force(q, *cuff, f);
+        }
+        // M is positive definite for validated parameters; zero acceleration is the fallback.
+        self.plant
+            .forward_dynamics(q, qd, &total)
+            .unwrap_or_else(Vector3::zeros)
+    }
+
+    fn disturbance_forces(&self, t: f64, q: &Vector3<f64>, qd: &Vector3<f64>) -> [Vector2<f64>; 3] {
+        let mut forces = [Vector2::zeros(); 3];
+        for d in &self.disturbances {
+            d.add_forces(&self.plant, &self.config.cuffs, t, q, qd, &mut forces);
+        }
+        forces
+    }
+
+    /// External force on each cuff now, base frame: scripted forces plus the reaction of any
+    /// hanging mass, `m (g - a_cuff)`.
+    pub fn cuff_forces_n(&self) -> [Vector2<f64>; 3] {
+        let mut forces = self.disturbance_forces(self.time_s, &self.q, &self.qd);
+        let g = Vector2::from(self.config.plant.gravity_mps2);
+        for (i, cuff) in self.config.cuffs.iter().enumerate() {
+            if self.payload_kg[i] > 0.0 {
+                let a = self.plant.point_jacobian(&self.q, *cuff) * self.qdd
+                    + self.plant.point_acceleration_bias(&self.q, &self.qd, *cuff);
+                forces[i] += self.payload_kg[i] * (g - a);
+            }
+        }
+        forces
+    }
+
+    /// What the hardware would report now.
+    pub fn sense(&mut self) -> Limb3Sensors {
+        let mut angle_rad = [0.0; 3];
+        for (j, a) in angle_rad.iter_mut().enumerate() {
+            let step = std::f64::consts::TAU / self.config.encoder_counts_per_rev[j];
+            *a = (self.q[j] / step).round() * step;
+        }
+        let forces = self.cuff_forces_n();
+        let phi = Limb3::link_angles(&self.q);
+        let mut cuff_force_n = [[0.0; 2]; 3];
+        for i in 0..3 {
+            let (s, c) = phi[i].sin_cos();
+            let f = forces[i];
+            let local = [c * f[0] + s * f[1], -s * f[0] + c * f[1]];
+            let fs = self.config.load_cell_full_scale_n[i];
+            for (axis, value) in local.iter().enumerate() {
+                let noise: f64 = StandardNormal.sample(&mut self.rng);
+                cuff_force_n[i][axis] =
+                    (value + noise * self.config.load_cell_noise_n[i]).clamp(-fs, fs);
+            }
+        }
+        Limb3Sensors {
+            time_s: self.time_s,
+            angle_rad,
+            cuff_force_n,
+        }
+    }
+
+    /// The plant as simulated (nominal parameters plus mismatch plus payloads).
+    pub fn plant(&self) -> &Limb3 {
+        &self.plant
+    }
+}
+
+/// Interaction torques `tau_h = sum_i J_i^T R(phi_i) f_i` from load-cell readings in link
+/// frames, computed with the controller's model and the measured angles.
+pub fn interaction_torque(
+    model: &Limb3,
+    cuffs: &[LinkPoint; 3],
+    sensors: &Limb3Sensors,
+) -> [f64; 3] {
+    let q = Vector3::from(sensors.angle_rad);
+    let phi = Limb3::link_angles(&q);
+    let mut tau = Vector3::zeros();
+    for i in 0..3 {
+        let (s, c) = phi[i].sin_cos();
+        let [fx, fy] = sensors.cuff_force_n[i];
+        let f_base = Vector2::new(c * fx - s * fy, s * fx + c * fy);
+        tau += model.joint_torque_from_force(&q, cuffs[i], &f_base);
+    }
+    tau.into()
+}
+
+fn validate(config: &Limb3SimConfig) -> Result<(), SimError> {
+    for (index, link) in config.plant.links.iter().enumerate() {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !positive(link.mass_kg) {
+            return Err(SimError::BadLink {
+                index,
+                what: "mass",
+            });
+        }
+        if !positive(link.length_m) {
+            return Err(SimError::BadLink {
+                index,
+                what: "length",
+            });
+        }
+        if !positive(link.inertia_kgm2) {
+            return Err(SimError::BadLink {
+                index,
+                what: "inertia",
+            });
+        }
+    }
+    if config.substeps == 0 {
+        return Err(SimError::NotPositive("substeps"));
+    }
+    for (index, d) in config.disturbances.iter().enumerate() {
+        let link = match d {
+            DisturbanceSpec::HangingMass { link, .. }
+            | DisturbanceSpec::ConstantForce { link, .. }
+            | DisturbanceSpec::HandPushes { link, .. } => *link,
+            DisturbanceSpec::GuidingHand { .. } => 0,
+        };
+        if link > 2 {
+            return Err(SimError::BadDisturbanceLink { index, link });
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,7 @@
+//! Simulated devices. Fixed-step integration with seeded randomness: the same inputs give
+//! bit-identical outputs.
+
+pub mod bws;
+pub mod disturbance;
+pub mod integrator;
+pub mod limb3;

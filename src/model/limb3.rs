@@ -1,0 +1,418 @@
+//! Planar 3R hip/knee/ankle robot of `limb3_pffc_gam2024.txt` (DH table 1: `alpha = d = 0`,
+//! `a_i = l_i`), eq. (4) and (8): `M(q) q'' + C(q, q') q' + G(q) + K q + F(q') = tau`.
+//!
+//! Conventions (`shared/design/models.md`): base frame x forward, y up, gravity `(0, -9.81)` by
+//! default; `theta_1` from the base x axis, `theta_2`, `theta_3` relative to the previous link.
+//! Links are described by mass, length, centre-of-mass distance from the proximal joint and
+//! inertia about the centre of mass, so a payload fixed to a link (a hanging mass) folds into that
+//! link exactly, see [`Link::with_point_mass`].
+//!
+//! The closed form below is the Lagrangian one: with absolute link angles `phi_i = q_1 + .. + q_i`
+//! the inertia matrix depends only on `cos q2`, `cos q3` and `cos (q2 + q3)`, and the Coriolis
+//! matrix comes from the Christoffel symbols of `M`, so `M' - 2C` is skew-symmetric by
+//! construction. The tests check every term against a separately written recursive
+//! Newton-Euler and against numbers from Pinocchio (`tools/pinocchio_reference.py`).
+
+use nalgebra::{Matrix2x3, Matrix3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::friction::JointFriction;
+use super::STANDARD_GRAVITY;
+
+/// Joint names in chain order; index 0 is the hip.
+pub const JOINT_NAMES: [&str; 3] = ["hip", "knee", "ankle"];
+
+/// Mass properties of one link of the planar chain.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Link {
+    pub mass_kg: f64,
+    pub length_m: f64,
+    /// Distance of the centre of mass from the link's proximal joint, along the link.
+    pub com_m: f64,
+    /// Moment of inertia about the centre of mass, normal to the plane.
+    pub inertia_kgm2: f64,
+}
+
+impl Link {
+    /// A uniform rod: centre of mass at `l / 2`, `I_zz = m l^2 / 12` about it (models.md).
+    pub fn uniform_rod(mass_kg: f64, length_m: f64) -> Self {
+        Self {
+            mass_kg,
+            length_m,
+            com_m: length_m / 2.0,
+            inertia_kgm2: mass_kg * length_m * length_m / 12.0,
+        }
+    }
+
+    /// The same link carrying a point mass rigidly fixed at `at_m` along it (parallel-axis
+    /// theorem), so a payload changes `M`, `C` and `G` exactly instead of being a force only.
+    pub fn with_point_mass(self, mass_kg: f64, at_m: f64) -> Self {
+        let total = self.mass_kg + mass_kg;
+        if mass_kg == 0.0 || total <= 0.0 {
+            return self;
+        }
+        let com = (self.mass_kg * self.com_m + mass_kg * at_m) / total;
+        let inertia_about_joint =
+            self.inertia_kgm2 + self.mass_kg * self.com_m * self.com_m + mass_kg * at_m * at_m;
+        Self {
+            mass_kg: total,
+            length_m: self.length_m,
+            com_m: com,
+            inertia_kgm2: inertia_about_joint - total * com * com,
+        }
+    }
+}
+
+/// Parameters of the limb robot. `Default` gives the seed's Table 2 with uniform rods, the
+/// friction defaults of [`JointFriction::seed_defaults`] and no joint elasticity.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Limb3Params {
+    pub links: [Link; 3],
+    /// Gravity in the base frame.
+    pub gravity_mps2: [f64; 2],
+    pub friction: [JointFriction; 3],
+    /// Diagonal of `K` in eq. (8): joint elasticity (cables, gear compliance), Nm/rad.
+    pub stiffness_nm_per_rad: [f64; 3],
+}
+
+impl Default for Limb3Params {
+    fn default() -> Self {
+        Self {
+            links: [
+                Link::uniform_rod(0.650, 0.310),
+                Link::uniform_rod(0.650, 0.305),
+                Link::uniform_rod(0.152, 0.190),
+            ],
+            gravity_mps2: [0.0, -STANDARD_GRAVITY],
+            friction: JointFriction::seed_defaults(),
+            stiffness_nm_per_rad: [0.0; 3],
+        }
+    }
+}
+
+/// A point fixed on one link: `link` 0..3, `distance_m` from that link's proximal joint.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LinkPoint {
+    pub link: usize,
+    pub distance_m: f64,
+}
+
+/// Precomputed dynamic constants of the chain. Every method is allocation-free.
+#[derive(Clone, Copy, Debug)]
+pub struct Limb3 {
+    params: Limb3Params,
+    // Constant parts of M (see module docs).
+    a11: f64,
+    a12: f64,
+    a13: f64,
+    // Coefficients of cos q2, cos (q2 + q3) and cos q3 in M.
+    p1: f64,
+    p2: f64,
+    p3: f64,
+    /// First moment of everything distal to joint n about joint n, projected on link n.
+    weight_moment: [f64; 3],
+}
+
+/// Sines and cosines of a configuration, shared by the terms evaluated at one `q`.
+#[derive(Clone, Copy, Debug)]
+struct Trig {
+    /// `cos`, `sin` of the absolute link angles `phi_1..phi_3`.
+    c_abs: [f64; 3],
+    s_abs: [f64; 3],
+    c2: f64,
+    s2: f64,
+    c3: f64,
+    s3: f64,
+    c23: f64,
+    s23: f64,
+}
+
+impl Trig {
+    fn new(q: &Vector3<f64>) -> Self {
+        let phi = [q[0], q[0] + q[1], q[0] + q[1] + q[2]];
+        let (s2, c2) = q[1].sin_cos();
+        let (s3, c3) = q[2].sin_cos();
+        let (s23, c23) = (q[1] + q[2]).sin_cos();
+        let mut c_abs = [0.0; 3];
+        let mut s_abs = [0.0; 3];
+        for i in 0..3 {
+            let (s, c) = phi[i].sin_cos();
+            c_abs[i] = c;
+            s_abs[i] = s;
+        }
+        Self {
+            c_abs,
+            s_abs,
+            c2,
+            s2,
+            c3,
+            s3,
+            c23,
+            s23,
+        }
+    }
+}
+
+impl Limb3 {
+    pub fn new(params: Limb3Params) -> Self {
+        let [l1, l2, l3] = params.links;
+        let (m1, m2, m3) = (l1.mass_kg, l2.mass_kg, l3.mass_kg);
+        let (a1, a2) = (l1.length_m, l2.length_m);
+        let (c1, c2, c3) = (l1.com_m, l2.com_m, l3.com_m);
+        let (i1, i2, i3) = (l1.inertia_kgm2, l2.inertia_kgm2, l3.inertia_kgm2);
+        let a13 = i3 + m3 * c3 * c3;
+        let a12 = i2 + m2 * c2 * c2 + m3 * a2 * a2 + a13;
+        let a11 = i1 + m1 * c1 * c1 + m2 * a1 * a1 + m3 * a1 * a1 + a12;
+        Self {
+            params,
+            a11,
+            a12,
+            a13,
+            p1: a1 * (m2 * c2 + m3 * a2),
+            p2: a1 * m3 * c3,
+            p3: a2 * m3 * c3,
+            weight_moment: [m1 * c1 + (m2 + m3) * a1, m2 * c2 + m3 * a2, m3 * c3],
+        }
+    }
+
+    pub fn params(&self) -> &Limb3Params {
+        &self.params
+    }
+
+    /// Inertia matrix `M(q)`.
+    pub fn mass_matrix(&self, q: &Vector3<f64>) -> Matrix3<f64> {
+        self.mass_matrix_trig(&Trig::new(q))
+    }
+
+    fn mass_matrix_trig(&self, t: &Trig) -> Matrix3<f64> {
+        let (p1, p2, p3) = (self.p1, self.p2, self.p3);
+        let m11 = self.a11 + 2.0 * (p1 * t.c2 + p2 * t.c23 + p3 * t.c3);
+        let m12 = self.a12 + p1 * t.c2 + p2 * t.c23 + 2.0 * p3 * t.c3;
+        let m13 = self.a13 + p2 * t.c23 + p3 * t.c3;
+        let m22 = self.a12 + 2.0 * p3 * t.c3;
+        let m23 = self.a13 + p3 * t.c3;
+        let m33 = self.a13;
+        Matrix3::new(m11, m12, m13, m12, m22, m23, m13, m23, m33)
+    }
+
+    /// `dM/dq_k` for k = 0..3; `M` does not depend on `q_1`.
+    fn mass_matrix_partials(&self, t: &Trig) -> [Matrix3<f64>; 3] {
+        let (p1, p2, p3) = (self.p1, self.p2, self.p3);
+        let d2_11 = -2.0 * (p1 * t.s2 + p2 * t.s23);
+        let d2_12 = -(p1 * t.s2 + p2 * t.s23);
+        let d2_13 = -p2 * t.s23;
+        let dq2 = Matrix3::new(d2_11, d2_12, d2_13, d2_12, 0.0, 0.0, d2_13, 0.0, 0.0);
+        let d3_11 = -2.0 * (p2 * t.s23 + p3 * t.s3);
+        let d3_12 = -(p2 * t.s23) - 2.0 * p3 * t.s3;
+        let d3_13 = -(p2 * t.s23 + p3 * t.s3);
+        let d3_22 = -2.0 * p3 * t.s3;
+        let d3_23 = -p3 * t.s3;
+        let dq3 = Matrix3::new(d3_11, d3_12, d3_13, d3_12, d3_22, d3_23, d3_13, d3_23, 0.0);
+        [Matrix3::zeros(), dq2, dq3]
+    }
+
+    /// Coriolis and centrifugal matrix `C(q, q')` from the Christoffel symbols of `M`:
+    /// `C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) q'_i`.
+    pub fn coriolis_matrix(&self, q: &Vector3<f64>, qd: &Vector3<f64>) -> Matrix3<f64> {
+        let dm = self.mass_matrix_partials(&Trig::new(q));
+        let mut c = Matrix3::zeros();
+        for k in 0..3 {
+            for j in 0..3 {
+                let mut sum = 0.0;
+                for i in 0..3 {
+                    sum += 0.5 * (dm[i][(k, j)] + dm[j][(k, i)] - dm[k][(i, j)]) * qd[i];
+                }
+                c[(k, j)] = sum;
+            }
+        }
+        c
+    }
+
+    /// `C(q, q') q'`.
+    pub fn coriolis(&self, q: &Vector3<f64>, qd: &Vector3<f64>) -> Vector3<f64> {
+        self.coriolis_trig(&Trig::new(q), qd)
+    }
+
+    fn coriolis_trig(&self, t: &Trig, qd: &Vector3<f64>) -> Vector3<f64> {
+        // h_k = sum_ij (dM_ki/dq_j - 1/2 dM_ij/dq_k) q'_i q'_j, with dM/dq_1 = 0.
+        let dm = self.mass_matrix_partials(t);
+        let mut h = Vector3::zeros();
+        for k in 0..3 {
+            let mut sum = 0.0;
+            for i in 0..3 {
+                for j in 1..3 {
+                    sum += dm[j][(k, i)] * qd[i] * qd[j];
+                }
+                if k > 0 {
+                    for j in 0..3 {
+                        sum -= 0.5 * dm[k][(i, j)] * qd[i] * qd[j];
+                    }
+                }
+            }
+            h[k] = sum;
+        }
+        h
+    }
+
+    /// Gravity vector `G(q) = dV/dq` with `V = -sum m_i g . p_ci`.
+    pub fn gravity(&self, q: &Vector3<f64>) -> Vector3<f64> {
+        self.gravity_trig(&Trig::new(q))
+    }
+
+    fn gravity_trig(&self, t: &Trig) -> Vector3<f64> {
+        let [gx, gy] = self.params.gravity_mps2;
+        // Each link n contributes -w_n g . u_perp(phi_n) to every joint at or before it.
+        let mut per_link = [0.0; 3];
+        for (n, out) in per_link.iter_mut().enumerate() {
+            let g_dot_perp = -gx * t.s_abs[n] + gy * t.c_abs[n];
+            *out = -self.weight_moment[n] * g_dot_perp;
+        }
+        Vector3::new(
+            per_link[0] + per_link[1] + per_link[2],
+            per_link[1] + per_link[2],
+            per_link[2],
+        )
+    }
+
+    /// Rigid-body inverse dynamics `M q'' + C q' + G` (no friction, no elasticity).
+    pub fn inverse_dynamics(
+        &self,
+        q: &Vector3<f64>,
+        qd: &Vector3<f64>,
+        qdd: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let t = Trig::new(q);
+        self.mass_matrix_trig(&t) * qdd + self.coriolis_trig(&t, qd) + self.gravity_trig(&t)
+    }
+
+    /// Joint friction `F(q')` of eqs. (15)-(18), regularised (see [`JointFriction`]).
+    pub fn friction(&self, qd: &Vector3<f64>) -> Vector3<f64> {
+        let f = &self.params.friction;
+        Vector3::new(f[0].torque(qd[0]), f[1].torque(qd[1]), f[2].torque(qd[2]))
+    }
+
+    /// Elastic term `K q` of eq. (8).
+    pub fn elastic(&self, q: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::from(self.params.stiffness_nm_per_rad).component_mul(q)
+    }
+
+    /// Forward dynamics: `q''` from eq. (8) with applied joint torques `tau` (drive plus
+    /// `J^T F_ext`). Returns `None` only if `M` is not positive definite (bad parameters).
+    pub fn forward_dynamics(
+        &self,
+        q: &Vector3<f64>,
+        qd: &Vector3<f64>,
+        tau: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
+        let t = Trig::new(q);
+        let rhs = tau
+            - self.coriolis_trig(&t, qd)
+            - self.gravity_trig(&t)
+            - self.elastic(q)
+            - self.friction(qd);
+        self.mass_matrix_trig(&t)
+            .cholesky()
+            .map(|ch| ch.solve(&rhs))
+    }
+
+    /// Kinetic energy `1/2 q'^T M q'`.
+    pub fn kinetic_energy(&self, q: &Vector3<f64>, qd: &Vector3<f64>) -> f64 {
+        0.5 * qd.dot(&(self.mass_matrix(q) * qd))
+    }
+
+    /// Potential energy `-sum m_i g . p_ci` (zero at the base).
+    pub fn potential_energy(&self, q: &Vector3<f64>) -> f64 {
+        let g = Vector2::from(self.params.gravity_mps2);
+        (0..3)
+            .map(|i| {
+                let link = &self.params.links[i];
+                let p = self.point_in_base(
+                    q,
+                    LinkPoint {
+                        link: i,
+                        distance_m: link.com_m,
+                    },
+                );
+                -link.mass_kg * g.dot(&p)
+            })
+            .sum()
+    }
+
+    /// Absolute angle of each link in the base frame.
+    pub fn link_angles(q: &Vector3<f64>) -> [f64; 3] {
+        [q[0], q[0] + q[1], q[0] + q[1] + q[2]]
+    }
+
+    /// Forward kinematics of the DH chain: the base, knee, ankle and toe positions.
+    pub fn joint_positions(&self, q: &Vector3<f64>) -> [Vector2<f64>; 4] {
+        let mut out = [Vector2::zeros(); 4];
+        let phi = Self::link_angles(q);
+        for i in 0..3 {
+            let l = self.params.links[i].length_m;
+            out[i + 1] = out[i] + l * Vector2::new(phi[i].cos(), phi[i].sin());
+        }
+        out
+    }
+
+    /// Position of a point on a link, in the base frame.
+    pub fn point_in_base(&self, q: &Vector3<f64>, point: LinkPoint) -> Vector2<f64> {
+        let phi = Self::link_angles(q);
+        let mut p = Vector2::zeros();
+        for (n, angle) in phi.iter().enumerate().take(point.link + 1) {
+            let arm = self.arm(n, point);
+            p += arm * Vector2::new(angle.cos(), angle.sin());
+        }
+        p
+    }
+
+    /// Jacobian of a point on a link: `p' = J q'`. Columns of joints distal to the link are 0.
+    pub fn point_jacobian(&self, q: &Vector3<f64>, point: LinkPoint) -> Matrix2x3<f64> {
+        let phi = Self::link_angles(q);
+        let mut jac = Matrix2x3::zeros();
+        for j in 0..=point.link.min(2) {
+            let mut col = Vector2::zeros();
+            for (n, angle) in phi.iter().enumerate().take(point.link + 1).skip(j) {
+                col += self.arm(n, point) * Vector2::new(-angle.sin(), angle.cos());
+            }
+            jac.set_column(j, &col);
+        }
+        jac
+    }
+
+    /// `J'(q, q') q'`: the point's acceleration when `q'' = 0`.
+    pub fn point_acceleration_bias(
+        &self,
+        q: &Vector3<f64>,
+        qd: &Vector3<f64>,
+        point: LinkPoint,
+    ) -> Vector2<f64> {
+        let phi = Self::link_angles(q);
+        let phid = [qd[0], qd[0] + qd[1], qd[0] + qd[1] + qd[2]];
+        let mut a = Vector2::zeros();
+        for n in 0..=point.link.min(2) {
+            a -= self.arm(n, point) * phid[n] * phid[n] * Vector2::new(phi[n].cos(), phi[n].sin());
+        }
+        a
+    }
+
+    /// Joint torques produced by a force `f` (base frame) acting at a point: `J^T f`.
+    pub fn joint_torque_from_force(
+        &self,
+        q: &Vector3<f64>,
+        point: LinkPoint,
+        f: &Vector2<f64>,
+    ) -> Vector3<f64> {
+        self.point_jacobian(q, point).transpose() * f
+    }
+
+    /// Lever of link `n` in the position of `point`: the full link length for links before the
+    /// point's link, the distance along the link for its own.
+    fn arm(&self, n: usize, point: LinkPoint) -> f64 {
+        if n == point.link {
+            point.distance_m
+        } else {
+            self.params.links[n].length_m
+        }
+    }
+}
