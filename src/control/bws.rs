@@ -100,6 +100,8 @@ pub struct BwsController {
     gains: BwsGains,
     /// The controller's nominal model.
     model: BwsParams,
+    /// `1 / (b_s c)`, the divisor of eq. (10).
+    inv_bs_c: f64,
     phi_d: f64,
 }
 
@@ -109,6 +111,7 @@ impl BwsController {
             kind,
             gains,
             model,
+            inv_bs_c: 1.0 / (model.spring_damping * model.screw_ratio()),
             phi_d: 0.0,
         }
     }
@@ -149,7 +152,7 @@ impl BwsController {
                     (g.k_p * s_p + m_z * v_p_dot + bs * state.x_m_per_s + ks * state.x_m
                         - ks * c * state.phi_rad
                         - 2.0 * support_force_n)
-                        / (bs * c);
+                        * self.inv_bs_c;
                 // Eq. (10) differentiated, x'' from eq. (1).
                 let x_ddot = p.passive_acceleration(state, support_force_n);
                 let e_p_ddot = setpoint.a_m_per_s2 - x_ddot;
@@ -158,7 +161,7 @@ impl BwsController {
                 let phi_d_ddot =
                     (g.k_p * s_p_dot + m_z * v_p_ddot + bs * x_ddot + ks * state.x_m_per_s
                         - ks * c * state.phi_rad_per_s)
-                        / (bs * c);
+                        * self.inv_bs_c;
                 (phi_d_dot, phi_d_ddot)
             }
             BwsControllerKind::Pd => {

@@ -76,9 +76,14 @@ impl FourierSeries {
     pub fn evaluate(&self, t: f64) -> [f64; 3] {
         let w = 2.0 * PI / self.period_s;
         let mut out = [self.mean, 0.0, 0.0];
+        // Harmonics by the angle-addition recurrence: one sin_cos instead of six.
+        let (s1, c1) = (w * t).sin_cos();
+        let (mut s, mut c) = (s1, c1);
         for k in 0..HARMONICS {
             let kw = (k + 1) as f64 * w;
-            let (s, c) = (kw * t).sin_cos();
+            if k > 0 {
+                (s, c) = (s * c1 + c * s1, c * c1 - s * s1);
+            }
             out[0] += self.cos[k] * c + self.sin[k] * s;
             out[1] += kw * (-self.cos[k] * s + self.sin[k] * c);
             out[2] += -kw * kw * (self.cos[k] * c + self.sin[k] * s);

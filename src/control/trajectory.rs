@@ -176,25 +176,29 @@ pub enum PassivePattern {
 
 impl PassivePattern {
     pub fn setpoint(&self, t: f64) -> PassiveSetpoint {
-        // Sum of `a sin(w t)` terms with their derivatives.
+        // `a sin(w t)` terms with their derivatives, from one sin_cos of the base angle.
         let mut out = PassiveSetpoint::default();
-        let mut add = |a: f64, w: f64| {
-            let (s, c) = (w * t).sin_cos();
+        let mut add = |a: f64, w: f64, (s, c): (f64, f64)| {
             out.x_m += a * s;
             out.v_m_per_s += a * w * c;
             out.a_m_per_s2 -= a * w * w * s;
             out.jerk_m_per_s3 -= a * w * w * w * c;
         };
+        let double = |(s, c): (f64, f64)| (2.0 * s * c, c * c - s * s);
         match *self {
             Self::PatientGait => {
-                add(0.008, 2.0 * PI);
-                add(-0.008, 4.0 * PI);
+                let base = (2.0 * PI * t).sin_cos();
+                add(0.008, 2.0 * PI, base);
+                add(-0.008, 4.0 * PI, double(base));
             }
-            Self::HealthyGait => add(0.006, 4.0 * PI),
+            Self::HealthyGait => add(0.006, 4.0 * PI, (4.0 * PI * t).sin_cos()),
             Self::Sinusoid {
                 amplitude_m,
                 frequency_hz,
-            } => add(amplitude_m, 2.0 * PI * frequency_hz),
+            } => {
+                let w = 2.0 * PI * frequency_hz;
+                add(amplitude_m, w, (w * t).sin_cos());
+            }
             Self::Hold => {}
         }
         out

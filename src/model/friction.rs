@@ -2,19 +2,22 @@
 //! Coulomb `F_c sgn(q')` plus viscous `b q'` when moving.
 //!
 //! The seed's model is discontinuous at `q' = 0` (eq. 18 gives `sgn(0) = 0`, eq. 16 gives `T_m`
-//! at rest), which a fixed-step integrator cannot resolve. We use the common regularised
-//! Stribeck form
+//! at rest), which a fixed-step integrator cannot resolve. We use a regularised Stribeck form
 //!
 //! ```text
-//! F(q') = (F_c + (T_m - F_c) exp(-(q'/v_s)^2)) tanh(q'/v_eps) + b q'
+//! F(q') = (F_c + (T_m - F_c) exp(-(q'/v_s)^2)) sigma(q'/v_eps) + b q',
+//! sigma(u) = u / sqrt(1 + u^2)
 //! ```
+//!
+//! (the algebraic sigmoid has the shape of the usual `tanh` at a fraction of the cost, which
+//! matters at up to 17 evaluations per simulated tick),
 //!
 //! which is 0 at exactly zero speed (eq. 18), rises to about `T_m` within a few `v_eps` of rest
 //! (the breakaway of eq. 16), and relaxes to eq. 17 above the Stribeck speed `v_s`. Physically:
 //! a joint loaded below `T_m` does not stand perfectly still but creeps at less than about
-//! `v_eps`; with the default `v_eps = 0.01 rad/s` a joint held at half its static moment creeps
-//! at 0.3 deg/s. The slope at rest, `T_m / v_eps`, is the stiffest term of the plant, and the
-//! simulator's sub-step is chosen for it (see `device::sim::limb3`).
+//! `v_eps`; with the default `v_eps = 0.015 rad/s` a joint held at half its static moment
+//! creeps at 0.5 deg/s. The slope at rest, `T_m / v_eps`, is the stiffest term of the plant,
+//! and the simulator's sub-step is chosen for it (see `device::sim::limb3`).
 
 use serde::{Deserialize, Serialize};
 
@@ -51,7 +54,7 @@ impl JointFriction {
             coulomb_nm,
             viscous_nms_per_rad,
             stribeck_rad_per_s: 0.05,
-            regularisation_rad_per_s: 0.01,
+            regularisation_rad_per_s: 0.015,
         }
     }
 
@@ -64,7 +67,8 @@ impl JointFriction {
         let stribeck = (qd / self.stribeck_rad_per_s).powi(2);
         let level = self.coulomb_nm + (self.static_nm - self.coulomb_nm) * (-stribeck).exp();
         let sign = if self.regularisation_rad_per_s > 0.0 {
-            (qd / self.regularisation_rad_per_s).tanh()
+            let u = qd / self.regularisation_rad_per_s;
+            u / (1.0 + u * u).sqrt()
         } else {
             // eq. (18) exactly, for analysis only: a simulator needs the regularised form.
             qd.signum() * f64::from(u8::from(qd != 0.0))
@@ -99,15 +103,18 @@ mod tests {
     #[test]
     fn breakaway_near_static_then_coulomb_plus_viscous() {
         let f = JointFriction::new(0.3, 0.2, 0.1);
-        // A few regularisation speeds above rest, still below Stribeck: close to T_m.
-        let near_rest = f.torque(0.03);
+        let near_rest = f.torque(0.04);
         assert!(
-            near_rest > 0.25 && near_rest < 0.3 + 0.1 * 0.03,
+            near_rest > 0.23 && near_rest < 0.3,
             "{near_rest}"
         );
-        // Well above v_s, eq. (17): F_c + b v.
-        let v = 1.0;
-        assert!((f.torque(v) - (0.2 + 0.1 * v)).abs() < 1e-9);
+        // Well above v_s, eq. (17): F_c + b v (within the 1/u^2 tail of the regularisation).
+        let v = 2.0;
+        assert!(
+            (f.torque(v) - (0.2 + 0.1 * v)).abs() < 1e-5,
+            "{}",
+            f.torque(v)
+        );
     }
 
     #[test]

@@ -129,21 +129,21 @@ struct Trig {
 }
 
 impl Trig {
+    /// Three `sin_cos` calls; the sums follow from the angle-addition formulas, which are
+    /// exact to rounding and halve the cost of every dynamics evaluation.
     fn new(q: &Vector3<f64>) -> Self {
-        let phi = [q[0], q[0] + q[1], q[0] + q[1] + q[2]];
+        let (s1, c1) = q[0].sin_cos();
         let (s2, c2) = q[1].sin_cos();
         let (s3, c3) = q[2].sin_cos();
-        let (s23, c23) = (q[1] + q[2]).sin_cos();
-        let mut c_abs = [0.0; 3];
-        let mut s_abs = [0.0; 3];
-        for i in 0..3 {
-            let (s, c) = phi[i].sin_cos();
-            c_abs[i] = c;
-            s_abs[i] = s;
-        }
+        let s23 = s2 * c3 + c2 * s3;
+        let c23 = c2 * c3 - s2 * s3;
+        let s12 = s1 * c2 + c1 * s2;
+        let c12 = c1 * c2 - s1 * s2;
+        let s123 = s1 * c23 + c1 * s23;
+        let c123 = c1 * c23 - s1 * s23;
         Self {
-            c_abs,
-            s_abs,
+            c_abs: [c1, c12, c123],
+            s_abs: [s1, s12, s123],
             c2,
             s2,
             c3,
@@ -305,15 +305,72 @@ impl Limb3 {
         qd: &Vector3<f64>,
         tau: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
+        const NO_POINTS: [LinkPoint; 3] = [LinkPoint {
+            link: 0,
+            distance_m: 0.0,
+        }; 3];
+        self.forward_dynamics_with_forces(q, qd, tau, &NO_POINTS, &[Vector2::new(0.0, 0.0); 3])
+    }
+
+    /// Forward dynamics with external forces `forces[i]` (base frame) at `points[i]`, sharing
+    /// one evaluation of the configuration's sines and cosines. Zero forces cost nothing.
+    pub fn forward_dynamics_with_forces(
+        &self,
+        q: &Vector3<f64>,
+        qd: &Vector3<f64>,
+        tau: &Vector3<f64>,
+        points: &[LinkPoint; 3],
+        forces: &[Vector2<f64>; 3],
+    ) -> Option<Vector3<f64>> {
         let t = Trig::new(q);
-        let rhs = tau
+        let rhs = tau + self.torques_from_forces_trig(&t, points, forces)
             - self.coriolis_trig(&t, qd)
             - self.gravity_trig(&t)
             - self.elastic(q)
             - self.friction(qd);
-        self.mass_matrix_trig(&t)
-            .cholesky()
-            .map(|ch| ch.solve(&rhs))
+        solve_positive_definite(&self.mass_matrix_trig(&t), &rhs)
+    }
+
+    /// `sum_i J_i^T f_i` for forces in the base frame at three points.
+    pub fn joint_torques_from_forces(
+        &self,
+        q: &Vector3<f64>,
+        points: &[LinkPoint; 3],
+        forces: &[Vector2<f64>; 3],
+    ) -> Vector3<f64> {
+        self.torques_from_forces_trig(&Trig::new(q), points, forces)
+    }
+
+    /// `sum_i J_i^T R(phi_i) f_i` for forces given in each point's link frame (x along the
+    /// link), as load cells on the links report them.
+    pub fn joint_torques_from_link_forces(
+        &self,
+        q: &Vector3<f64>,
+        points: &[LinkPoint; 3],
+        forces_in_link: &[[f64; 2]; 3],
+    ) -> Vector3<f64> {
+        let t = Trig::new(q);
+        let mut in_base = [Vector2::zeros(); 3];
+        for ((out, point), [fx, fy]) in in_base.iter_mut().zip(points).zip(forces_in_link) {
+            let (s, c) = (t.s_abs[point.link.min(2)], t.c_abs[point.link.min(2)]);
+            *out = Vector2::new(c * fx - s * fy, s * fx + c * fy);
+        }
+        self.torques_from_forces_trig(&t, points, &in_base)
+    }
+
+    fn torques_from_forces_trig(
+        &self,
+        t: &Trig,
+        points: &[LinkPoint; 3],
+        forces: &[Vector2<f64>; 3],
+    ) -> Vector3<f64> {
+        let mut total = Vector3::zeros();
+        for (point, f) in points.iter().zip(forces) {
+            if f.x != 0.0 || f.y != 0.0 {
+                total += self.point_jacobian_trig(t, *point).transpose() * f;
+            }
+        }
+        total
     }
 
     /// Kinetic energy `1/2 q'^T M q'`.
@@ -368,14 +425,17 @@ impl Limb3 {
 
     /// Jacobian of a point on a link: `p' = J q'`. Columns of joints distal to the link are 0.
     pub fn point_jacobian(&self, q: &Vector3<f64>, point: LinkPoint) -> Matrix2x3<f64> {
-        let phi = Self::link_angles(q);
+        self.point_jacobian_trig(&Trig::new(q), point)
+    }
+
+    fn point_jacobian_trig(&self, t: &Trig, point: LinkPoint) -> Matrix2x3<f64> {
+        let last = point.link.min(2);
         let mut jac = Matrix2x3::zeros();
-        for j in 0..=point.link.min(2) {
-            let mut col = Vector2::zeros();
-            for (n, angle) in phi.iter().enumerate().take(point.link + 1).skip(j) {
-                col += self.arm(n, point) * Vector2::new(-angle.sin(), angle.cos());
-            }
-            jac.set_column(j, &col);
+        // Column j sums the perpendiculars of links j..=last, so accumulate from the tip.
+        let mut col = Vector2::zeros();
+        for n in (0..=last).rev() {
+            col += self.arm(n, point) * Vector2::new(-t.s_abs[n], t.c_abs[n]);
+            jac.set_column(n, &col);
         }
         jac
     }
@@ -414,5 +474,51 @@ impl Limb3 {
         } else {
             self.params.links[n].length_m
         }
+    }
+}
+
+/// Solves `M x = b` for a symmetric 3x3 `M` by its LDL^T factors, or `None` if `M` is not
+/// positive definite. Written out because it runs 17 times per simulated tick and the generic
+/// decomposition costs four times as much at this size.
+fn solve_positive_definite(m: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let d1 = m[(0, 0)];
+    if !(d1 > 0.0) {
+        return None;
+    }
+    let l21 = m[(1, 0)] / d1;
+    let l31 = m[(2, 0)] / d1;
+    let d2 = m[(1, 1)] - l21 * l21 * d1;
+    if !(d2 > 0.0) {
+        return None;
+    }
+    let l32 = (m[(2, 1)] - l31 * l21 * d1) / d2;
+    let d3 = m[(2, 2)] - l31 * l31 * d1 - l32 * l32 * d2;
+    if !(d3 > 0.0) {
+        return None;
+    }
+    // Forward (L y = b), diagonal, backward (L^T x = z).
+    let y1 = b[0];
+    let y2 = b[1] - l21 * y1;
+    let y3 = b[2] - l31 * y1 - l32 * y2;
+    let x3 = y3 / d3;
+    let x2 = y2 / d2 - l32 * x3;
+    let x1 = y1 / d1 - l21 * x2 - l31 * x3;
+    Some(Vector3::new(x1, x2, x3))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ldl_solve_matches_nalgebra_and_rejects_indefinite() {
+        let m = Matrix3::new(4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0);
+        let b = Vector3::new(1.0, -2.0, 0.5);
+        let ours = solve_positive_definite(&m, &b).unwrap();
+        let theirs = m.cholesky().unwrap().solve(&b);
+        assert!((ours - theirs).amax() < 1e-14);
+        let indefinite = Matrix3::new(1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        assert!(solve_positive_definite(&indefinite, &b).is_none());
+        assert!(solve_positive_definite(&Matrix3::from_element(f64::NAN), &b).is_none());
     }
 }

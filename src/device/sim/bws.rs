@@ -7,6 +7,7 @@
 //! slow (its fastest mode is the chair on the spring, about 96 rad/s), so one RK4 step per
 //! 50 us control period is already accurate to 1e-9 against the exact discretisation.
 
+use nalgebra::{Matrix4, Vector4};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -65,17 +66,22 @@ pub struct BwsSim {
     state: BwsState,
     time_s: f64,
     support_force_n: f64,
+    /// Eq. (1) as `z' = A z + B M_Z + E` for the support force it was built for; rebuilt
+    /// only when the force changes, so a step costs multiplications, not divisions.
+    linear: (f64, Matrix4<f64>, Vector4<f64>, Vector4<f64>),
     rng: ChaCha8Rng,
 }
 
 impl BwsSim {
     pub fn new(config: BwsSimConfig, initial: BwsState) -> Self {
+        let (a, b, e) = config.plant.linear_system(0.0);
         Self {
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             config,
             state: initial,
             time_s: 0.0,
             support_force_n: 0.0,
+            linear: (0.0, a, b, e),
         }
     }
 
@@ -90,28 +96,21 @@ impl BwsSim {
     /// Holds motor torque `M_Z` and support load `F` for `dt`.
     pub fn step(&mut self, motor_torque_nm: f64, support_force_n: f64, dt: f64) {
         self.support_force_n = support_force_n;
+        if self.linear.0 != support_force_n {
+            let (a, b, e) = self.config.plant.linear_system(support_force_n);
+            self.linear = (support_force_n, a, b, e);
+        }
+        let (_, a, b, e) = self.linear;
+        let input = b * motor_torque_nm + e;
         let n = self.config.substeps.max(1);
         let h = dt / f64::from(n);
-        let plant = self.config.plant;
-        let mut y = self.state.to_vector().into();
+        let mut y: [f64; 4] = self.state.to_vector().into();
         for k in 0..n {
             y = rk4_step(self.time_s + f64::from(k) * h, &y, h, |_, y: &[f64; 4]| {
-                let s = BwsState {
-                    phi_rad: y[0],
-                    phi_rad_per_s: y[1],
-                    x_m: y[2],
-                    x_m_per_s: y[3],
-                };
-                let (phi_dd, x_dd) = plant.accelerations(&s, motor_torque_nm, support_force_n);
-                [y[1], phi_dd, y[3], x_dd]
+                (a * Vector4::from(*y) + input).into()
             });
         }
-        self.state = BwsState {
-            phi_rad: y[0],
-            phi_rad_per_s: y[1],
-            x_m: y[2],
-            x_m_per_s: y[3],
-        };
+        self.state = BwsState::from_vector(&Vector4::from(y));
         self.time_s += dt;
     }
 

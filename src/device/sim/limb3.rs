@@ -2,11 +2,15 @@
 //! model), RK4 sub-steps inside each control tick, quantised encoders, noisy saturating load
 //! cells, saturating drives and scripted external loads.
 //!
-//! Sub-step: the stiffest term is the friction slope at rest, `T_m / v_eps`, acting on the
-//! smallest effective inertia (the foot, about 2e-3 kg m^2): with the defaults that is an
-//! eigenvalue of about 5e3 1/s, so 4 sub-steps per 1 kHz tick (h = 250 us, |lambda h| ~ 1.3)
-//! sit well inside RK4's stability interval (2.78), and halving h changes a 10 s run by less
-//! than the encoder resolution (tested).
+//! Sub-steps: the stiffest term is the friction slope at rest, `T_m / v_eps`, acting through
+//! `M^-1` (whose smallest eigenvalue, about 8e-4 kg m^2, is mostly the foot): over the gait
+//! the largest eigenvalue of `M^-1 dF/dq'` on the mismatched plant is 7.6e3 1/s, so a tick in
+//! which any joint is near rest takes 4 sub-steps (h = 250 us, |lambda h| = 1.9, inside RK4's
+//! stability interval of 2.78).
+//! The slope falls as `(1 + (q'/v_eps)^2)^(-3/2)`: beyond 4 `v_eps` it is 1.4 % of its peak
+//! (about 1e2 1/s) and the plant's other time constants are tens of ms, so a tick in which
+//! every joint is moving, and stays moving over the tick, takes one RK4 step. The rule depends
+//! on the state only, so runs stay deterministic; tests check it against 16 fixed sub-steps.
 
 use nalgebra::{Vector2, Vector3};
 use rand::SeedableRng;
@@ -50,8 +54,10 @@ pub struct Limb3SimConfig {
     /// Standard deviation of each load cell's noise, per axis.
     pub load_cell_noise_n: [f64; 3],
     pub drive_limits: DriveLimits,
-    /// RK4 sub-steps per control tick.
+    /// RK4 sub-steps per control tick while any joint is near rest (friction is stiff).
     pub substeps: u32,
+    /// RK4 sub-steps per tick while every joint moves faster than the friction's stiff zone.
+    pub substeps_moving: u32,
     pub seed: u64,
     pub disturbances: Vec<DisturbanceSpec>,
 }
@@ -84,6 +90,7 @@ impl Default for Limb3SimConfig {
             load_cell_noise_n: [0.05, 0.025, 0.025],
             drive_limits: DriveLimits::default(),
             substeps: 4,
+            substeps_moving: 1,
             seed: 1,
             disturbances: Vec::new(),
         }
@@ -104,6 +111,9 @@ pub fn default_plant_mismatch() -> Limb3Params {
     }
     p
 }
+
+/// Speeds, in units of `v_eps`, below which the regularised friction counts as stiff.
+const STIFF_ZONE_SPEEDS: f64 = 4.0;
 
 pub struct Limb3Sim {
     config: Limb3SimConfig,
@@ -183,7 +193,7 @@ impl Limb3Sim {
     pub fn step(&mut self, torque_command_nm: [f64; 3], dt: f64) {
         let (tau, _) = self.config.drive_limits.clamp(torque_command_nm);
         self.applied_torque_nm = tau;
-        let n = self.config.substeps.max(1);
+        let n = self.substeps_for(dt);
         let h = dt / f64::from(n);
         let mut y = [
             self.q[0], self.q[1], self.q[2], self.qd[0], self.qd[1], self.qd[2],
@@ -201,6 +211,21 @@ impl Limb3Sim {
         self.q = Vector3::new(y[0], y[1], y[2]);
         self.qd = Vector3::new(y[3], y[4], y[5]);
         self.qdd = self.acceleration(self.time_s, &self.q.clone(), &self.qd.clone());
+    }
+
+    /// See the module notes: many sub-steps only while the friction is stiff.
+    fn substeps_for(&self, dt: f64) -> u32 {
+        let near_rest = (0..3).any(|j| {
+            let f = &self.config.plant.friction[j];
+            let slowest_in_tick = self.qd[j].abs() - self.qdd[j].abs() * dt;
+            f.static_nm > 0.0 && slowest_in_tick < STIFF_ZONE_SPEEDS * f.regularisation_rad_per_s
+        });
+        let n = if near_rest {
+            self.config.substeps
+        } else {
+            self.config.substeps_moving
+        };
+        n.max(1)
     }
 
     fn acceleration(&self, t: f64, q: &Vector3<f64>, qd: &Vector3<f64>) -> Vector3<f64> {
@@ -289,16 +314,13 @@ pub fn interaction_torque(
     cuffs: &[LinkPoint; 3],
     sensors: &Limb3Sensors,
 ) -> [f64; 3] {
-    let q = Vector3::from(sensors.angle_rad);
-    let phi = Limb3::link_angles(&q);
-    let mut tau = Vector3::zeros();
-    for i in 0..3 {
-        let (s, c) = phi[i].sin_cos();
-        let [fx, fy] = sensors.cuff_force_n[i];
-        let f_base = Vector2::new(c * fx - s * fy, s * fx + c * fy);
-        tau += model.joint_torque_from_force(&q, cuffs[i], &f_base);
-    }
-    tau.into()
+    model
+        .joint_torques_from_link_forces(
+            &Vector3::from(sensors.angle_rad),
+            cuffs,
+            &sensors.cuff_force_n,
+        )
+        .into()
 }
 
 fn validate(config: &Limb3SimConfig) -> Result<(), SimError> {
@@ -323,7 +345,7 @@ fn validate(config: &Limb3SimConfig) -> Result<(), SimError> {
             });
         }
     }
-    if config.substeps == 0 {
+    if config.substeps == 0 || config.substeps_moving == 0 {
         return Err(SimError::NotPositive("substeps"));
     }
     for (index, d) in config.disturbances.iter().enumerate() {
