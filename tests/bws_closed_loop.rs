@@ -1,37 +1,43 @@
-//! The BWS unit against independent references: the exact zero-order-hold discretisation of
-//! eq. (1) (matrix exponential), the static equilibrium, the Lyapunov function of eq. (13)
+//! The BWS unit against independent references: a fine-step RK4 integration of eq. (1)
+//! against the simulator's exact zero-order-hold step, the static equilibrium, the Lyapunov function of eq. (13)
 //! along closed-loop runs, the seed's micrometre passive errors, and the rate at which the
 //! sampled law stops diverging.
 
-use nalgebra::{Matrix5, Vector5};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rehab_console::control::bws::BwsControllerKind;
 use rehab_console::device::sim::bws::{BwsSim, BwsSimConfig};
+use rehab_console::device::sim::integrator::rk4_step;
 use rehab_console::model::bws::{BwsParams, BwsState};
 use rehab_console::scenario::bws::{run_bws, BwsSample, BwsScenario};
 
 #[test]
-fn rk4_plant_matches_the_exact_discretisation() {
+fn exact_step_matches_an_independent_fine_rk4_integration() {
     let p = BwsParams::default();
     let f = 300.0;
     let dt = 5e-5;
-    let (a, b, e) = p.linear_system(f);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let mut sim = BwsSim::new(BwsSimConfig::default(), BwsState::default());
-    let mut exact = Vector5::new(0.0, 0.0, 0.0, 0.0, 1.0);
+    let mut y = [0.0; 4];
     let mut worst: f64 = 0.0;
     let mut torque = 0.0;
     for k in 0..20_000 {
-        // A new torque every 1 ms, held (the plant is linear: exp is exact under ZOH).
+        // A new torque every 1 ms, held over ten RK4 steps of 5 us per control period.
         if k % 20 == 0 {
             torque = rng.gen_range(-1.0..0.2);
         }
-        let mut aug = Matrix5::zeros();
-        aug.fixed_view_mut::<4, 4>(0, 0).copy_from(&a);
-        aug.fixed_view_mut::<4, 1>(0, 4)
-            .copy_from(&(b * torque + e));
-        exact = (aug * dt).exp() * exact;
+        for i in 0..10 {
+            y = rk4_step(f64::from(i) * dt / 10.0, &y, dt / 10.0, |_, y| {
+                let s = BwsState {
+                    phi_rad: y[0],
+                    phi_rad_per_s: y[1],
+                    x_m: y[2],
+                    x_m_per_s: y[3],
+                };
+                let (phi_dd, x_dd) = p.accelerations(&s, torque, f);
+                [y[1], phi_dd, y[3], x_dd]
+            });
+        }
         sim.step(torque, f, dt);
         let s = sim.state();
         let scale = [8.0, 200.0, 0.01, 0.5];
@@ -39,10 +45,10 @@ fn rk4_plant_matches_the_exact_discretisation() {
             .iter()
             .enumerate()
         {
-            worst = worst.max((v - exact[i]).abs() / scale[i]);
+            worst = worst.max((v - y[i]).abs() / scale[i]);
         }
     }
-    assert!(worst < 1e-9, "worst scaled difference {worst}");
+    assert!(worst < 1e-10, "worst scaled difference {worst}");
     // The state really moved: the test is not comparing two rests.
     assert!(sim.state().phi_rad.abs() > 1.0, "{:?}", sim.state());
 }

@@ -102,6 +102,8 @@ pub struct BwsController {
     model: BwsParams,
     /// `1 / (b_s c)`, the divisor of eq. (10).
     inv_bs_c: f64,
+    /// `(F, m_Z, 1 / m_Z)` for the last support force, so a step does not divide.
+    passive_mass: (f64, f64, f64),
     phi_d: f64,
 }
 
@@ -112,6 +114,11 @@ impl BwsController {
             gains,
             model,
             inv_bs_c: 1.0 / (model.spring_damping * model.screw_ratio()),
+            passive_mass: (
+                0.0,
+                model.passive_mass_kg(0.0),
+                1.0 / model.passive_mass_kg(0.0),
+            ),
             phi_d: 0.0,
         }
     }
@@ -139,7 +146,11 @@ impl BwsController {
         let g = &self.gains;
         let c = p.screw_ratio();
         let (bs, ks) = (p.spring_damping, p.spring_stiffness_n_per_m);
-        let m_z = p.passive_mass_kg(support_force_n);
+        if self.passive_mass.0 != support_force_n {
+            let m = p.passive_mass_kg(support_force_n);
+            self.passive_mass = (support_force_n, m, 1.0 / m);
+        }
+        let (_, m_z, inv_m_z) = self.passive_mass;
 
         let e_p = setpoint.x_m - state.x_m;
         let e_p_dot = setpoint.v_m_per_s - state.x_m_per_s;
@@ -147,14 +158,17 @@ impl BwsController {
         let v_p_dot = setpoint.a_m_per_s2 + g.lambda_p * e_p_dot;
         let (phi_d_dot, phi_d_ddot) = match self.kind {
             BwsControllerKind::PdCompensated => {
-                // Eq. (10)-(11).
-                let phi_d_dot =
-                    (g.k_p * s_p + m_z * v_p_dot + bs * state.x_m_per_s + ks * state.x_m
-                        - ks * c * state.phi_rad
-                        - 2.0 * support_force_n)
-                        * self.inv_bs_c;
+                // Everything but inertia in eq. (1)'s second row: m_Z x'' = passive_force.
+                let passive_force = 2.0 * support_force_n - bs * state.x_m_per_s
+                    + bs * c * state.phi_rad_per_s
+                    - ks * state.x_m
+                    + ks * c * state.phi_rad;
+                // Eq. (10)-(11): its numerator is `k_p s_p + m_Z v_p' + b_s c phi' - passive_force`.
+                let phi_d_dot = (g.k_p * s_p + m_z * v_p_dot + bs * c * state.phi_rad_per_s
+                    - passive_force)
+                    * self.inv_bs_c;
                 // Eq. (10) differentiated, x'' from eq. (1).
-                let x_ddot = p.passive_acceleration(state, support_force_n);
+                let x_ddot = passive_force * inv_m_z;
                 let e_p_ddot = setpoint.a_m_per_s2 - x_ddot;
                 let s_p_dot = e_p_ddot + g.lambda_p * e_p_dot;
                 let v_p_ddot = setpoint.jerk_m_per_s3 + g.lambda_p * e_p_ddot;

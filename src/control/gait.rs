@@ -74,22 +74,36 @@ impl FourierSeries {
 
     /// Value, first and second derivative at `t`.
     pub fn evaluate(&self, t: f64) -> [f64; 3] {
+        self.evaluate_harmonics(&harmonics(t, self.period_s))
+    }
+
+    /// As [`Self::evaluate`], from harmonics computed once for several series of this period.
+    pub fn evaluate_harmonics(&self, h: &Harmonics) -> [f64; 3] {
         let w = 2.0 * PI / self.period_s;
         let mut out = [self.mean, 0.0, 0.0];
-        // Harmonics by the angle-addition recurrence: one sin_cos instead of six.
-        let (s1, c1) = (w * t).sin_cos();
-        let (mut s, mut c) = (s1, c1);
         for k in 0..HARMONICS {
             let kw = (k + 1) as f64 * w;
-            if k > 0 {
-                (s, c) = (s * c1 + c * s1, c * c1 - s * s1);
-            }
+            let (s, c) = h[k];
             out[0] += self.cos[k] * c + self.sin[k] * s;
             out[1] += kw * (-self.cos[k] * s + self.sin[k] * c);
             out[2] += -kw * kw * (self.cos[k] * c + self.sin[k] * s);
         }
         out
     }
+}
+
+/// `(sin k w t, cos k w t)` for k = 1..=HARMONICS.
+pub type Harmonics = [(f64, f64); HARMONICS];
+
+/// The harmonics by the angle-addition recurrence: one `sin_cos` instead of six.
+pub fn harmonics(t: f64, period_s: f64) -> Harmonics {
+    let (s1, c1) = (2.0 * PI / period_s * t).sin_cos();
+    let mut out = [(s1, c1); HARMONICS];
+    for k in 1..HARMONICS {
+        let (s, c) = out[k - 1];
+        out[k] = (s * c1 + c * s1, c * c1 - s * s1);
+    }
+    out
 }
 
 /// The three joint curves in anatomical convention, radians.

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
-use super::gait::{normal_gait_series, FourierSeries};
+use super::gait::{harmonics, normal_gait_series, FourierSeries};
 use super::spline::{CubicSpline, SplineError};
 
 /// Set angle, speed and acceleration of the three joints at one instant.
@@ -129,8 +129,10 @@ impl Limb3Trajectory {
                 scale,
                 ..
             } => {
+                // All three curves share the gait period.
+                let h = harmonics(t, series[0].period_s);
                 for j in 0..3 {
-                    let [q, qd, qdd] = series[j].evaluate(t);
+                    let [q, qd, qdd] = series[j].evaluate_harmonics(&h);
                     let k = sign[j] * scale;
                     sp.q[j] = offset_rad[j] + k * q;
                     sp.qd[j] = k * qd;

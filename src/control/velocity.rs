@@ -9,6 +9,8 @@ pub struct FilteredDerivative<const N: usize> {
     previous: Option<[f64; N]>,
     derivative: [f64; N],
     cutoff_hz: f64,
+    /// `(dt, alpha)` of the last update: the period rarely changes, `exp` is not free.
+    smoothing: (f64, f64),
 }
 
 impl<const N: usize> FilteredDerivative<N> {
@@ -17,6 +19,7 @@ impl<const N: usize> FilteredDerivative<N> {
             previous: None,
             derivative: [0.0; N],
             cutoff_hz,
+            smoothing: (0.0, 0.0),
         }
     }
 
@@ -30,7 +33,10 @@ impl<const N: usize> FilteredDerivative<N> {
     pub fn update(&mut self, value: [f64; N], dt: f64) -> [f64; N] {
         if let Some(prev) = self.previous {
             if dt > 0.0 {
-                let alpha = (-2.0 * PI * self.cutoff_hz * dt).exp();
+                if self.smoothing.0 != dt {
+                    self.smoothing = (dt, (-2.0 * PI * self.cutoff_hz * dt).exp());
+                }
+                let alpha = self.smoothing.1;
                 for i in 0..N {
                     let raw = (value[i] - prev[i]) / dt;
                     self.derivative[i] = alpha * self.derivative[i] + (1.0 - alpha) * raw;

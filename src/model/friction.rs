@@ -104,10 +104,7 @@ mod tests {
     fn breakaway_near_static_then_coulomb_plus_viscous() {
         let f = JointFriction::new(0.3, 0.2, 0.1);
         let near_rest = f.torque(0.04);
-        assert!(
-            near_rest > 0.23 && near_rest < 0.3,
-            "{near_rest}"
-        );
+        assert!(near_rest > 0.23 && near_rest < 0.3, "{near_rest}");
         // Well above v_s, eq. (17): F_c + b v (within the 1/u^2 tail of the regularisation).
         let v = 2.0;
         assert!(

@@ -116,7 +116,7 @@ pub struct Limb3 {
 
 /// Sines and cosines of a configuration, shared by the terms evaluated at one `q`.
 #[derive(Clone, Copy, Debug)]
-struct Trig {
+pub struct Pose {
     /// `cos`, `sin` of the absolute link angles `phi_1..phi_3`.
     c_abs: [f64; 3],
     s_abs: [f64; 3],
@@ -128,10 +128,15 @@ struct Trig {
     s23: f64,
 }
 
-impl Trig {
+impl Pose {
+    /// `sin` and `cos` of link `n`'s absolute angle.
+    pub fn link_sin_cos(&self, n: usize) -> (f64, f64) {
+        (self.s_abs[n.min(2)], self.c_abs[n.min(2)])
+    }
+
     /// Three `sin_cos` calls; the sums follow from the angle-addition formulas, which are
     /// exact to rounding and halve the cost of every dynamics evaluation.
-    fn new(q: &Vector3<f64>) -> Self {
+    pub fn new(q: &Vector3<f64>) -> Self {
         let (s1, c1) = q[0].sin_cos();
         let (s2, c2) = q[1].sin_cos();
         let (s3, c3) = q[2].sin_cos();
@@ -182,10 +187,11 @@ impl Limb3 {
 
     /// Inertia matrix `M(q)`.
     pub fn mass_matrix(&self, q: &Vector3<f64>) -> Matrix3<f64> {
-        self.mass_matrix_trig(&Trig::new(q))
+        self.mass_matrix_at(&Pose::new(q))
     }
 
-    fn mass_matrix_trig(&self, t: &Trig) -> Matrix3<f64> {
+    /// [`Self::mass_matrix`] at a precomputed pose.
+    pub fn mass_matrix_at(&self, t: &Pose) -> Matrix3<f64> {
         let (p1, p2, p3) = (self.p1, self.p2, self.p3);
         let m11 = self.a11 + 2.0 * (p1 * t.c2 + p2 * t.c23 + p3 * t.c3);
         let m12 = self.a12 + p1 * t.c2 + p2 * t.c23 + 2.0 * p3 * t.c3;
@@ -197,7 +203,7 @@ impl Limb3 {
     }
 
     /// `dM/dq_k` for k = 0..3; `M` does not depend on `q_1`.
-    fn mass_matrix_partials(&self, t: &Trig) -> [Matrix3<f64>; 3] {
+    fn mass_matrix_partials(&self, t: &Pose) -> [Matrix3<f64>; 3] {
         let (p1, p2, p3) = (self.p1, self.p2, self.p3);
         let d2_11 = -2.0 * (p1 * t.s2 + p2 * t.s23);
         let d2_12 = -(p1 * t.s2 + p2 * t.s23);
@@ -215,7 +221,7 @@ impl Limb3 {
     /// Coriolis and centrifugal matrix `C(q, q')` from the Christoffel symbols of `M`:
     /// `C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) q'_i`.
     pub fn coriolis_matrix(&self, q: &Vector3<f64>, qd: &Vector3<f64>) -> Matrix3<f64> {
-        let dm = self.mass_matrix_partials(&Trig::new(q));
+        let dm = self.mass_matrix_partials(&Pose::new(q));
         let mut c = Matrix3::zeros();
         for k in 0..3 {
             for j in 0..3 {
@@ -231,36 +237,29 @@ impl Limb3 {
 
     /// `C(q, q') q'`.
     pub fn coriolis(&self, q: &Vector3<f64>, qd: &Vector3<f64>) -> Vector3<f64> {
-        self.coriolis_trig(&Trig::new(q), qd)
+        self.coriolis_trig(&Pose::new(q), qd)
     }
 
-    fn coriolis_trig(&self, t: &Trig, qd: &Vector3<f64>) -> Vector3<f64> {
-        // h_k = sum_ij (dM_ki/dq_j - 1/2 dM_ij/dq_k) q'_i q'_j, with dM/dq_1 = 0.
-        let dm = self.mass_matrix_partials(t);
-        let mut h = Vector3::zeros();
-        for k in 0..3 {
-            let mut sum = 0.0;
-            for i in 0..3 {
-                for j in 1..3 {
-                    sum += dm[j][(k, i)] * qd[i] * qd[j];
-                }
-                if k > 0 {
-                    for j in 0..3 {
-                        sum -= 0.5 * dm[k][(i, j)] * qd[i] * qd[j];
-                    }
-                }
-            }
-            h[k] = sum;
-        }
-        h
+    fn coriolis_trig(&self, t: &Pose, qd: &Vector3<f64>) -> Vector3<f64> {
+        // The Christoffel sum of `coriolis_matrix` multiplied out for this chain (the tests
+        // hold the two equal); it runs in every dynamics evaluation.
+        let (p1, p2, p3) = (self.p1 * t.s2, self.p2 * t.s23, self.p3 * t.s3);
+        let (w1, w2, w3) = (qd[0], qd[1], qd[2]);
+        let w12 = w1 + w2;
+        let w23 = w2 + w3;
+        Vector3::new(
+            -p1 * (2.0 * w1 + w2) * w2 - p2 * (2.0 * w1 + w23) * w23 - p3 * (2.0 * w12 + w3) * w3,
+            (p1 + p2) * w1 * w1 - p3 * (2.0 * w12 + w3) * w3,
+            p2 * w1 * w1 + p3 * w12 * w12,
+        )
     }
 
     /// Gravity vector `G(q) = dV/dq` with `V = -sum m_i g . p_ci`.
     pub fn gravity(&self, q: &Vector3<f64>) -> Vector3<f64> {
-        self.gravity_trig(&Trig::new(q))
+        self.gravity_trig(&Pose::new(q))
     }
 
-    fn gravity_trig(&self, t: &Trig) -> Vector3<f64> {
+    fn gravity_trig(&self, t: &Pose) -> Vector3<f64> {
         let [gx, gy] = self.params.gravity_mps2;
         // Each link n contributes -w_n g . u_perp(phi_n) to every joint at or before it.
         let mut per_link = [0.0; 3];
@@ -282,8 +281,8 @@ impl Limb3 {
         qd: &Vector3<f64>,
         qdd: &Vector3<f64>,
     ) -> Vector3<f64> {
-        let t = Trig::new(q);
-        self.mass_matrix_trig(&t) * qdd + self.coriolis_trig(&t, qd) + self.gravity_trig(&t)
+        let t = Pose::new(q);
+        self.mass_matrix_at(&t) * qdd + self.coriolis_trig(&t, qd) + self.gravity_trig(&t)
     }
 
     /// Joint friction `F(q')` of eqs. (15)-(18), regularised (see [`JointFriction`]).
@@ -322,13 +321,13 @@ impl Limb3 {
         points: &[LinkPoint; 3],
         forces: &[Vector2<f64>; 3],
     ) -> Option<Vector3<f64>> {
-        let t = Trig::new(q);
+        let t = Pose::new(q);
         let rhs = tau + self.torques_from_forces_trig(&t, points, forces)
             - self.coriolis_trig(&t, qd)
             - self.gravity_trig(&t)
             - self.elastic(q)
             - self.friction(qd);
-        solve_positive_definite(&self.mass_matrix_trig(&t), &rhs)
+        solve_positive_definite(&self.mass_matrix_at(&t), &rhs)
     }
 
     /// `sum_i J_i^T f_i` for forces in the base frame at three points.
@@ -338,7 +337,7 @@ impl Limb3 {
         points: &[LinkPoint; 3],
         forces: &[Vector2<f64>; 3],
     ) -> Vector3<f64> {
-        self.torques_from_forces_trig(&Trig::new(q), points, forces)
+        self.torques_from_forces_trig(&Pose::new(q), points, forces)
     }
 
     /// `sum_i J_i^T R(phi_i) f_i` for forces given in each point's link frame (x along the
@@ -349,7 +348,7 @@ impl Limb3 {
         points: &[LinkPoint; 3],
         forces_in_link: &[[f64; 2]; 3],
     ) -> Vector3<f64> {
-        let t = Trig::new(q);
+        let t = Pose::new(q);
         let mut in_base = [Vector2::zeros(); 3];
         for ((out, point), [fx, fy]) in in_base.iter_mut().zip(points).zip(forces_in_link) {
             let (s, c) = (t.s_abs[point.link.min(2)], t.c_abs[point.link.min(2)]);
@@ -360,14 +359,14 @@ impl Limb3 {
 
     fn torques_from_forces_trig(
         &self,
-        t: &Trig,
+        t: &Pose,
         points: &[LinkPoint; 3],
         forces: &[Vector2<f64>; 3],
     ) -> Vector3<f64> {
         let mut total = Vector3::zeros();
         for (point, f) in points.iter().zip(forces) {
             if f.x != 0.0 || f.y != 0.0 {
-                total += self.point_jacobian_trig(t, *point).transpose() * f;
+                total += self.point_jacobian_at(t, *point).transpose() * f;
             }
         }
         total
@@ -425,10 +424,11 @@ impl Limb3 {
 
     /// Jacobian of a point on a link: `p' = J q'`. Columns of joints distal to the link are 0.
     pub fn point_jacobian(&self, q: &Vector3<f64>, point: LinkPoint) -> Matrix2x3<f64> {
-        self.point_jacobian_trig(&Trig::new(q), point)
+        self.point_jacobian_at(&Pose::new(q), point)
     }
 
-    fn point_jacobian_trig(&self, t: &Trig, point: LinkPoint) -> Matrix2x3<f64> {
+    /// [`Self::point_jacobian`] at a precomputed pose.
+    pub fn point_jacobian_at(&self, t: &Pose, point: LinkPoint) -> Matrix2x3<f64> {
         let last = point.link.min(2);
         let mut jac = Matrix2x3::zeros();
         // Column j sums the perpendiculars of links j..=last, so accumulate from the tip.
@@ -447,11 +447,20 @@ impl Limb3 {
         qd: &Vector3<f64>,
         point: LinkPoint,
     ) -> Vector2<f64> {
-        let phi = Self::link_angles(q);
+        self.point_acceleration_bias_at(&Pose::new(q), qd, point)
+    }
+
+    /// [`Self::point_acceleration_bias`] at a precomputed pose.
+    pub fn point_acceleration_bias_at(
+        &self,
+        t: &Pose,
+        qd: &Vector3<f64>,
+        point: LinkPoint,
+    ) -> Vector2<f64> {
         let phid = [qd[0], qd[0] + qd[1], qd[0] + qd[1] + qd[2]];
         let mut a = Vector2::zeros();
         for n in 0..=point.link.min(2) {
-            a -= self.arm(n, point) * phid[n] * phid[n] * Vector2::new(phi[n].cos(), phi[n].sin());
+            a -= self.arm(n, point) * phid[n] * phid[n] * Vector2::new(t.c_abs[n], t.s_abs[n]);
         }
         a
     }
@@ -509,6 +518,29 @@ fn solve_positive_definite(m: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn closed_form_coriolis_equals_the_christoffel_sum() {
+        let model = Limb3::new(Limb3Params::default());
+        for k in 0..200 {
+            let x = f64::from(k);
+            let q = Vector3::new(
+                (0.7 * x).sin() * 3.0,
+                (1.3 * x).cos() * 3.0,
+                (0.37 * x).sin() * 3.0,
+            );
+            let qd = Vector3::new(
+                (0.9 * x).cos() * 4.0,
+                (0.23 * x).sin() * 4.0,
+                (1.7 * x).cos() * 4.0,
+            );
+            let christoffel = model.coriolis_matrix(&q, &qd) * qd;
+            assert!(
+                (model.coriolis(&q, &qd) - christoffel).amax() < 1e-12,
+                "{q} {qd}"
+            );
+        }
+    }
 
     #[test]
     fn ldl_solve_matches_nalgebra_and_rejects_indefinite() {

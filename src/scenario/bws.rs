@@ -140,6 +140,8 @@ pub fn run_bws(
     let mut ctrl = BwsController::new(scenario.controller, scenario.gains, scenario.model);
     let f = scenario.support_force_n;
     let decimation = decimation.max(1) as u64;
+    // A countdown, not `k % decimation`: a division per 50 us step shows in the benchmark.
+    let mut until_sample = 1;
 
     let mut passive = ErrorAccumulator::<1>::default();
     let mut active = ErrorAccumulator::<1>::default();
@@ -177,7 +179,9 @@ pub fn run_bws(
         if t >= 0.5 {
             late_peaks.add([out.e_p, out.e_a, out.lyapunov]);
         }
-        if k % decimation == 0 {
+        until_sample -= 1;
+        if until_sample == 0 {
+            until_sample = decimation;
             on_sample(&BwsSample {
                 t,
                 x_d: sp.x_m,

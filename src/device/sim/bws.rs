@@ -1,19 +1,23 @@
-//! The simulated BWS unit: eq. (1) integrated by RK4 with the motor torque held over each
-//! control period (zero-order hold, as a digital drive does).
+//! The simulated BWS unit: eq. (1) with the motor torque held over each control period
+//! (zero-order hold, as a digital drive does).
+//!
+//! Integrator: eq. (1) is linear with constant coefficients for a given support force, so
+//! under a held torque its exact solution over a step is `z+ = Phi z + Gamma M_Z + gamma`,
+//! with `Phi = exp(A h)` and the input matrices from the exponential of the augmented system.
+//! That is better than any Runge-Kutta scheme (exact up to rounding at any step) and costs one
+//! 4x4 product per step; the matrices are rebuilt only when the force or the step changes.
+//! `tests/bws_closed_loop.rs` checks it against an independent fine-step RK4 integration.
 //!
 //! Why the control law runs at 20 kHz or more: with Table 2's gains the loop's fast pole sits
 //! near `(k_a + I_Z lambda_a) / I_Z`, about 1.7e4 1/s, so a law held over 1 ms diverges
-//! (`shared/design/models.md`, tested in `tests/bws_closed_loop.rs`). The open-loop plant is
-//! slow (its fastest mode is the chair on the spring, about 96 rad/s), so one RK4 step per
-//! 50 us control period is already accurate to 1e-9 against the exact discretisation.
+//! (`shared/design/models.md`, tested in `tests/bws_closed_loop.rs`).
 
-use nalgebra::{Matrix4, Vector4};
+use nalgebra::{Matrix4, Matrix6, Vector4};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use super::integrator::rk4_step;
 use crate::device::BwsSensors;
 use crate::model::bws::{BwsParams, BwsState};
 
@@ -22,8 +26,6 @@ use crate::model::bws::{BwsParams, BwsState};
 pub struct BwsSimConfig {
     /// The true plant.
     pub plant: BwsParams,
-    /// RK4 steps per control period.
-    pub substeps: u32,
     pub seed: u64,
     /// Sensor noise (standard deviations). The seed measures every coordinate (encoder,
     /// LVDT) and its simulation assumes exact measurements, so the default is zero.
@@ -36,7 +38,6 @@ impl Default for BwsSimConfig {
     fn default() -> Self {
         Self {
             plant: BwsParams::default(),
-            substeps: 1,
             seed: 1,
             angle_noise_rad: 0.0,
             position_noise_m: 0.0,
@@ -66,22 +67,20 @@ pub struct BwsSim {
     state: BwsState,
     time_s: f64,
     support_force_n: f64,
-    /// Eq. (1) as `z' = A z + B M_Z + E` for the support force it was built for; rebuilt
-    /// only when the force changes, so a step costs multiplications, not divisions.
-    linear: (f64, Matrix4<f64>, Vector4<f64>, Vector4<f64>),
+    /// The exact step for the (support force, step) it was built for.
+    discrete: Option<DiscreteStep>,
     rng: ChaCha8Rng,
 }
 
 impl BwsSim {
     pub fn new(config: BwsSimConfig, initial: BwsState) -> Self {
-        let (a, b, e) = config.plant.linear_system(0.0);
         Self {
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             config,
             state: initial,
             time_s: 0.0,
             support_force_n: 0.0,
-            linear: (0.0, a, b, e),
+            discrete: None,
         }
     }
 
@@ -96,21 +95,18 @@ impl BwsSim {
     /// Holds motor torque `M_Z` and support load `F` for `dt`.
     pub fn step(&mut self, motor_torque_nm: f64, support_force_n: f64, dt: f64) {
         self.support_force_n = support_force_n;
-        if self.linear.0 != support_force_n {
-            let (a, b, e) = self.config.plant.linear_system(support_force_n);
-            self.linear = (support_force_n, a, b, e);
+        let stale = self
+            .discrete
+            .as_ref()
+            .is_none_or(|d| d.support_force_n != support_force_n || d.dt != dt);
+        if stale {
+            self.discrete = Some(DiscreteStep::new(&self.config.plant, support_force_n, dt));
         }
-        let (_, a, b, e) = self.linear;
-        let input = b * motor_torque_nm + e;
-        let n = self.config.substeps.max(1);
-        let h = dt / f64::from(n);
-        let mut y: [f64; 4] = self.state.to_vector().into();
-        for k in 0..n {
-            y = rk4_step(self.time_s + f64::from(k) * h, &y, h, |_, y: &[f64; 4]| {
-                (a * Vector4::from(*y) + input).into()
-            });
+        if let Some(d) = &self.discrete {
+            let z =
+                d.phi * self.state.to_vector() + d.gamma_torque * motor_torque_nm + d.gamma_force;
+            self.state = BwsState::from_vector(&z);
         }
-        self.state = BwsState::from_vector(&Vector4::from(y));
         self.time_s += dt;
     }
 
@@ -133,6 +129,35 @@ impl BwsSim {
             x_m: s.x_m + noise(pn),
             x_m_per_s: s.x_m_per_s + noise(pn * 100.0),
             support_force_n: c.plant.support_force_n(&s) + noise(fnoise),
+        }
+    }
+}
+
+/// Zero-order-hold discretisation of eq. (1) for one support force and step.
+#[derive(Clone, Copy, Debug)]
+struct DiscreteStep {
+    support_force_n: f64,
+    dt: f64,
+    phi: Matrix4<f64>,
+    gamma_torque: Vector4<f64>,
+    gamma_force: Vector4<f64>,
+}
+
+impl DiscreteStep {
+    fn new(plant: &BwsParams, support_force_n: f64, dt: f64) -> Self {
+        let (a, b, e) = plant.linear_system(support_force_n);
+        // exp([[A, B, E], [0, 0, 0]] h) holds Phi and both input integrals.
+        let mut augmented = Matrix6::zeros();
+        augmented.fixed_view_mut::<4, 4>(0, 0).copy_from(&a);
+        augmented.fixed_view_mut::<4, 1>(0, 4).copy_from(&b);
+        augmented.fixed_view_mut::<4, 1>(0, 5).copy_from(&e);
+        let m = (augmented * dt).exp();
+        Self {
+            support_force_n,
+            dt,
+            phi: m.fixed_view::<4, 4>(0, 0).into_owned(),
+            gamma_torque: m.fixed_view::<4, 1>(0, 4).into_owned(),
+            gamma_force: m.fixed_view::<4, 1>(0, 5).into_owned(),
         }
     }
 }

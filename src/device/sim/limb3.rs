@@ -12,7 +12,7 @@
 //! every joint is moving, and stays moving over the tick, takes one RK4 step. The rule depends
 //! on the state only, so runs stay deterministic; tests check it against 16 fixed sub-steps.
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -24,7 +24,7 @@ use super::integrator::rk4_step;
 use crate::control::limb3::DriveLimits;
 use crate::control::trajectory::Limb3Trajectory;
 use crate::device::Limb3Sensors;
-use crate::model::limb3::{Limb3, Limb3Params, LinkPoint};
+use crate::model::limb3::{Limb3, Limb3Params, LinkPoint, Pose};
 use crate::model::STANDARD_GRAVITY;
 
 #[derive(Debug, Error, PartialEq)]
@@ -89,7 +89,7 @@ impl Default for Limb3SimConfig {
             // About 0.05 % of full scale, typical of a strain-gauge cell on a 24-bit ADC.
             load_cell_noise_n: [0.05, 0.025, 0.025],
             drive_limits: DriveLimits::default(),
-            substeps: 4,
+            substeps: 8,
             substeps_moving: 1,
             seed: 1,
             disturbances: Vec::new(),
@@ -112,8 +112,8 @@ pub fn default_plant_mismatch() -> Limb3Params {
     p
 }
 
-/// Speeds, in units of `v_eps`, below which the regularised friction counts as stiff.
-const STIFF_ZONE_SPEEDS: f64 = 4.0;
+/// Largest `|lambda h|` allowed per RK4 sub-step (its real-axis stability limit is 2.78).
+const RK4_STEP_BUDGET: f64 = 1.9;
 
 pub struct Limb3Sim {
     config: Limb3SimConfig,
@@ -123,10 +123,14 @@ pub struct Limb3Sim {
     /// weight and inertia.
     payload_kg: [f64; 3],
     q: Vector3<f64>,
+    /// Sines and cosines of `q`, shared by the sensors and the sub-step rule.
+    pose: Pose,
     qd: Vector3<f64>,
     qdd: Vector3<f64>,
     time_s: f64,
     applied_torque_nm: [f64; 3],
+    /// RK4 sub-steps taken so far (the cost of the run, for diagnostics).
+    substeps_taken: u64,
     rng: ChaCha8Rng,
 }
 
@@ -161,10 +165,12 @@ impl Limb3Sim {
             disturbances,
             payload_kg,
             q: Vector3::from(q0),
+            pose: Pose::new(&Vector3::from(q0)),
             qd: Vector3::from(qd0),
             qdd: Vector3::zeros(),
             time_s: 0.0,
             applied_torque_nm: [0.0; 3],
+            substeps_taken: 0,
             rng,
         };
         sim.qdd = sim.acceleration(0.0, &sim.q.clone(), &sim.qd.clone());
@@ -184,6 +190,11 @@ impl Limb3Sim {
         (self.q.into(), self.qd.into())
     }
 
+    /// RK4 sub-steps taken since the start.
+    pub fn substeps_taken(&self) -> u64 {
+        self.substeps_taken
+    }
+
     /// Torque the drives actually produced in the last step (after saturation).
     pub fn applied_torque_nm(&self) -> [f64; 3] {
         self.applied_torque_nm
@@ -194,12 +205,15 @@ impl Limb3Sim {
         let (tau, _) = self.config.drive_limits.clamp(torque_command_nm);
         self.applied_torque_nm = tau;
         let n = self.substeps_for(dt);
+        self.substeps_taken += u64::from(n);
         let h = dt / f64::from(n);
         let mut y = [
             self.q[0], self.q[1], self.q[2], self.qd[0], self.qd[1], self.qd[2],
         ];
+        let mut before_last = y;
         for k in 0..n {
             let t0 = self.time_s + f64::from(k) * h;
+            before_last = y;
             y = rk4_step(t0, &y, h, |t, y| {
                 let q = Vector3::new(y[0], y[1], y[2]);
                 let qd = Vector3::new(y[3], y[4], y[5]);
@@ -209,23 +223,45 @@ impl Limb3Sim {
         }
         self.time_s += dt;
         self.q = Vector3::new(y[0], y[1], y[2]);
+        self.pose = Pose::new(&self.q);
         self.qd = Vector3::new(y[3], y[4], y[5]);
-        self.qdd = self.acceleration(self.time_s, &self.q.clone(), &self.qd.clone());
+        // The mean acceleration over the last sub-step (exactly RK4's weighted stage average):
+        // what a sampled sensor sees, and one dynamics evaluation cheaper than the endpoint.
+        self.qdd = Vector3::new(
+            (y[3] - before_last[3]) / h,
+            (y[4] - before_last[4]) / h,
+            (y[5] - before_last[5]) / h,
+        );
     }
 
     /// See the module notes: many sub-steps only while the friction is stiff.
     fn substeps_for(&self, dt: f64) -> u32 {
-        let near_rest = (0..3).any(|j| {
+        // Upper bound on the largest eigenvalue of M^-1 dF/dq' over the tick: the trace of
+        // M^-1 K with K the friction slopes at the slowest speed each joint can reach.
+        let minv = self
+            .plant
+            .mass_matrix_at(&self.pose)
+            .try_inverse()
+            .unwrap_or_else(Matrix3::identity);
+        let mut lambda = 0.0;
+        for j in 0..3 {
             let f = &self.config.plant.friction[j];
-            let slowest_in_tick = self.qd[j].abs() - self.qdd[j].abs() * dt;
-            f.static_nm > 0.0 && slowest_in_tick < STIFF_ZONE_SPEEDS * f.regularisation_rad_per_s
-        });
-        let n = if near_rest {
-            self.config.substeps
-        } else {
-            self.config.substeps_moving
-        };
-        n.max(1)
+            if f.regularisation_rad_per_s <= 0.0 {
+                continue;
+            }
+            let slowest = (self.qd[j].abs() - self.qdd[j].abs() * dt).max(0.0);
+            let u = slowest / f.regularisation_rad_per_s;
+            // d/dq' of T_m sigma(q'/v_eps): T_m / v_eps (1 + u^2)^(-3/2).
+            let x = 1.0 + u * u;
+            let slope =
+                f.static_nm / f.regularisation_rad_per_s / (x * x.sqrt()) + f.viscous_nms_per_rad;
+            lambda += minv[(j, j)] * slope;
+        }
+        let needed = (lambda * dt / RK4_STEP_BUDGET).ceil() as u32;
+        needed.clamp(
+            self.config.substeps_moving.max(1),
+            self.config.substeps.max(1),
+        )
     }
 
     fn acceleration(&self, t: f64, q: &Vector3<f64>, qd: &Vector3<f64>) -> Vector3<f64> {
@@ -240,13 +276,9 @@ impl Limb3Sim {
         tau: &[f64; 3],
     ) -> Vector3<f64> {
         let forces = self.disturbance_forces(t, q, qd);
-        let mut total = Vector3::from(*tau);
-        for (cuff, f) in self.config.cuffs.iter().zip(forces.iter()) {
-            total += self.plant.joint_torque_from_force(q, *cuff, f);
-        }
         // M is positive definite for validated parameters; zero acceleration is the fallback.
         self.plant
-            .forward_dynamics(q, qd, &total)
+            .forward_dynamics_with_forces(q, qd, &Vector3::from(*tau), &self.config.cuffs, &forces)
             .unwrap_or_else(Vector3::zeros)
     }
 
@@ -261,12 +293,16 @@ impl Limb3Sim {
     /// External force on each cuff now, base frame: scripted forces plus the reaction of any
     /// hanging mass, `m (g - a_cuff)`.
     pub fn cuff_forces_n(&self) -> [Vector2<f64>; 3] {
+        self.cuff_forces_at(&self.pose)
+    }
+
+    fn cuff_forces_at(&self, pose: &Pose) -> [Vector2<f64>; 3] {
         let mut forces = self.disturbance_forces(self.time_s, &self.q, &self.qd);
         let g = Vector2::from(self.config.plant.gravity_mps2);
         for (i, cuff) in self.config.cuffs.iter().enumerate() {
             if self.payload_kg[i] > 0.0 {
-                let a = self.plant.point_jacobian(&self.q, *cuff) * self.qdd
-                    + self.plant.point_acceleration_bias(&self.q, &self.qd, *cuff);
+                let a = self.plant.point_jacobian_at(pose, *cuff) * self.qdd
+                    + self.plant.point_acceleration_bias_at(pose, &self.qd, *cuff);
                 forces[i] += self.payload_kg[i] * (g - a);
             }
         }
@@ -280,11 +316,11 @@ impl Limb3Sim {
             let step = std::f64::consts::TAU / self.config.encoder_counts_per_rev[j];
             *a = (self.q[j] / step).round() * step;
         }
-        let forces = self.cuff_forces_n();
-        let phi = Limb3::link_angles(&self.q);
+        let pose = self.pose;
+        let forces = self.cuff_forces_at(&pose);
         let mut cuff_force_n = [[0.0; 2]; 3];
         for i in 0..3 {
-            let (s, c) = phi[i].sin_cos();
+            let (s, c) = pose.link_sin_cos(i);
             let f = forces[i];
             let local = [c * f[0] + s * f[1], -s * f[0] + c * f[1]];
             let fs = self.config.load_cell_full_scale_n[i];
