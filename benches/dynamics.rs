@@ -1,5 +1,8 @@
 //! One limb dynamics evaluation, and one full controller + plant step for each device.
 
+// A benchmark that cannot set up has nothing to measure: failing loudly is right.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
 use rehab_console::control::bws::{BwsController, BwsControllerKind, BwsGains};

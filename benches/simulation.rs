@@ -1,6 +1,9 @@
 //! Offline simulation of 60 s of each device. Throughput is reported in simulated
 //! milliseconds per second, so "thrpt: 1.5 Melem/s" reads as 1500x faster than real time.
 
+// A benchmark that cannot set up has nothing to measure: failing loudly is right.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rehab_console::control::bws::BwsControllerKind;
 use rehab_console::scenario::bws::{run_bws, BwsScenario};

@@ -3,6 +3,9 @@
 //! along closed-loop runs, the seed's micrometre passive errors, and the rate at which the
 //! sampled law stops diverging.
 
+// Tests may panic: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rehab_console::control::bws::BwsControllerKind;

@@ -2,6 +2,9 @@
 //! ISE flat under loads where PID and PD+G degrade), the simulator's sensors and
 //! disturbances, determinism, and the CLI's Run-mode procedure.
 
+// Tests may panic: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use rehab_console::control::limb3::{Limb3ControllerConfig, PdGravityGains};
 use rehab_console::control::trajectory::{Limb3Trajectory, TrajectoryTable};
 use rehab_console::device::sim::disturbance::DisturbanceSpec;

@@ -3,6 +3,9 @@
 //! (tools/pinocchio_reference.py), finite differences of the energy, and energy
 //! conservation of the unforced frictionless limb.
 
+// Tests may panic: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use nalgebra::{Matrix3, Vector2, Vector3};
 use proptest::prelude::*;
 use rehab_console::device::sim::integrator::rk4_step;
@@ -217,9 +220,7 @@ proptest! {
         qd in prop::array::uniform3(-5.0f64..5.0),
         tau in prop::array::uniform3(-10.0f64..10.0),
     ) {
-        let mut params = Limb3Params::default();
-        params.friction = [JointFriction::none(); 3];
-        let model = Limb3::new(params);
+        let model = Limb3::new(Limb3Params { friction: [JointFriction::none(); 3], ..Default::default() });
         let (q, qd, tau) = (Vector3::from(q), Vector3::from(qd), Vector3::from(tau));
         let qdd = model.forward_dynamics(&q, &qd, &tau).unwrap();
         prop_assert!((model.inverse_dynamics(&q, &qd, &qdd) - tau).amax() < 1e-9);
@@ -247,9 +248,10 @@ fn a_point_mass_folded_into_a_link_equals_a_separate_body() {
 
 #[test]
 fn unforced_frictionless_limb_conserves_energy_for_10_s() {
-    let mut params = Limb3Params::default();
-    params.friction = [JointFriction::none(); 3];
-    let model = Limb3::new(params);
+    let model = Limb3::new(Limb3Params {
+        friction: [JointFriction::none(); 3],
+        ..Default::default()
+    });
     let energy = |y: &[f64; 6]| {
         let q = Vector3::new(y[0], y[1], y[2]);
         let qd = Vector3::new(y[3], y[4], y[5]);

@@ -133,7 +133,9 @@ pub struct PdGravityGains {
 impl Default for PdGravityGains {
     fn default() -> Self {
         Self {
-            kp: [300.0, 120.0, 20.0],
+            // The position-gain trial of `rehab-console experiments`: ISE falls with K_q until
+            // PFFC with 500 g loses stability near 1200 Nm/rad; half of that (gain margin 2).
+            kp: [600.0, 240.0, 40.0],
             kd: [2.0, 0.66, 0.08],
         }
     }
@@ -154,7 +156,7 @@ impl Default for PidGains {
         Self {
             kp: PdGravityGains::default().kp,
             // Integral time 1 s: K_i = K_p / (1 s).
-            ki: [300.0, 120.0, 20.0],
+            ki: [600.0, 240.0, 40.0],
             kd: PdGravityGains::default().kd,
         }
     }

@@ -490,19 +490,21 @@ impl Limb3 {
 /// positive definite. Written out because it runs 17 times per simulated tick and the generic
 /// decomposition costs four times as much at this size.
 fn solve_positive_definite(m: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
+    // NaN pivots must fail too, hence no `<= 0.0`.
+    let positive = |x: f64| x > 0.0;
     let d1 = m[(0, 0)];
-    if !(d1 > 0.0) {
+    if !positive(d1) {
         return None;
     }
     let l21 = m[(1, 0)] / d1;
     let l31 = m[(2, 0)] / d1;
     let d2 = m[(1, 1)] - l21 * l21 * d1;
-    if !(d2 > 0.0) {
+    if !positive(d2) {
         return None;
     }
     let l32 = (m[(2, 1)] - l31 * l21 * d1) / d2;
     let d3 = m[(2, 2)] - l31 * l31 * d1 - l32 * l32 * d2;
-    if !(d3 > 0.0) {
+    if !positive(d3) {
         return None;
     }
     // Forward (L y = b), diagonal, backward (L^T x = z).

@@ -118,9 +118,11 @@ pub struct BwsSummary {
     pub passive_peak_error_after_0_5_s_m: f64,
     pub active_rms_error_rad: f64,
     pub active_peak_error_after_0_5_s_rad: f64,
+    /// Over the whole run, start-up transient included (the law is ideal: no torque limit).
     pub peak_motor_torque_nm: f64,
-    pub rms_pd_torque_nm: f64,
-    pub rms_compensation_torque_nm: f64,
+    pub peak_motor_torque_after_0_5_s_nm: f64,
+    pub rms_pd_torque_after_0_5_s_nm: f64,
+    pub rms_compensation_torque_after_0_5_s_nm: f64,
     pub lyapunov_initial: f64,
     pub lyapunov_peak: f64,
     pub lyapunov_peak_after_0_5_s: f64,
@@ -147,7 +149,7 @@ pub fn run_bws(
     let mut active = ErrorAccumulator::<1>::default();
     let mut torques = ErrorAccumulator::<2>::default();
     let mut force_error = ErrorAccumulator::<1>::default();
-    let mut late_peaks = PeakTracker::<3>::default();
+    let mut late_peaks = PeakTracker::<4>::default();
     let mut peak_torque = PeakTracker::<1>::default();
     let mut lyapunov_peak = PeakTracker::<1>::default();
     let mut lyapunov_initial = None;
@@ -170,14 +172,14 @@ pub fn run_bws(
         let truth = sim.state();
         passive.add([out.e_p], dt);
         active.add([out.e_a], dt);
-        torques.add([out.m_z_pd, out.m_z_comp], dt);
         force_error.add([sensors.support_force_n - f], dt);
         peak_torque.add([out.m_z]);
         lyapunov_peak.add([out.lyapunov]);
         lyapunov_initial.get_or_insert(out.lyapunov);
         lyapunov_final = out.lyapunov;
         if t >= 0.5 {
-            late_peaks.add([out.e_p, out.e_a, out.lyapunov]);
+            late_peaks.add([out.e_p, out.e_a, out.lyapunov, out.m_z]);
+            torques.add([out.m_z_pd, out.m_z_comp], dt);
         }
         until_sample -= 1;
         if until_sample == 0 {
@@ -205,7 +207,7 @@ pub fn run_bws(
             break;
         }
     }
-    let [late_e_p, late_e_a, late_l] = late_peaks.peak();
+    let [late_e_p, late_e_a, late_l, late_m_z] = late_peaks.peak();
     let [rms_pd, rms_comp] = torques.rms();
     BwsSummary {
         controller: scenario.controller,
@@ -221,8 +223,9 @@ pub fn run_bws(
         active_rms_error_rad: active.rms()[0],
         active_peak_error_after_0_5_s_rad: late_e_a,
         peak_motor_torque_nm: peak_torque.peak()[0],
-        rms_pd_torque_nm: rms_pd,
-        rms_compensation_torque_nm: rms_comp,
+        peak_motor_torque_after_0_5_s_nm: late_m_z,
+        rms_pd_torque_after_0_5_s_nm: rms_pd,
+        rms_compensation_torque_after_0_5_s_nm: rms_comp,
         lyapunov_initial: lyapunov_initial.unwrap_or(0.0),
         lyapunov_peak: lyapunov_peak.peak()[0],
         lyapunov_peak_after_0_5_s: late_l,

@@ -27,6 +27,8 @@ pub enum ScenarioError {
     EmptyReference,
     #[error("reference torque: time must increase strictly at row {0}")]
     ReferenceNotMonotone(usize),
+    #[error("reference torque: every torque must be a finite number")]
+    ReferenceNotFinite,
 }
 
 /// The reference run's torques, indexed by time: `tau_r` is the interaction torque `tau_R`
@@ -58,9 +60,14 @@ impl ReferenceTorque {
             return Err(ScenarioError::EmptyReference);
         }
         for i in 1..self.time_s.len() {
-            if !(self.time_s[i] > self.time_s[i - 1]) {
+            if self.time_s[i].partial_cmp(&self.time_s[i - 1]) != Some(std::cmp::Ordering::Greater)
+            {
                 return Err(ScenarioError::ReferenceNotMonotone(i));
             }
+        }
+        let finite = |rows: &[[f64; 3]]| rows.iter().flatten().all(|v| v.is_finite());
+        if !finite(&self.tau_r_nm) || !finite(&self.tau_joint_nm) {
+            return Err(ScenarioError::ReferenceNotFinite);
         }
         Ok(())
     }

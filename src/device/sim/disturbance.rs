@@ -84,7 +84,7 @@ pub enum Disturbance {
         pulse_s: f64,
         interval_s: f64,
         start_s: f64,
-        amplitudes_n: [f64; PUSH_AMPLITUDES],
+        amplitudes_n: Box<[f64; PUSH_AMPLITUDES]>,
     },
     GuidingHand {
         links: [bool; 3],
@@ -120,7 +120,8 @@ impl Disturbance {
                 seed,
             } => {
                 let mut rng = ChaCha8Rng::seed_from_u64(*seed);
-                let amplitudes_n = std::array::from_fn(|_| peak_n * rng.gen_range(0.6..=1.0));
+                let amplitudes_n =
+                    Box::new(std::array::from_fn(|_| peak_n * rng.gen_range(0.6..=1.0)));
                 Some(Self::HandPushes {
                     link: *link,
                     pulse_s: *pulse_s,
