@@ -109,6 +109,9 @@ pub struct SimulateBwsArgs {
     pub sample_rate: f64,
     #[arg(long, value_enum, default_value_t = PlantArg::Nominal)]
     pub plant: PlantArg,
+    /// Append the sliding variables s_a, s_p and L' to each CSV row.
+    #[arg(long)]
+    pub extended: bool,
 }
 
 #[derive(Debug, Args)]
@@ -270,11 +273,21 @@ fn simulate_bws(args: &SimulateBwsArgs) -> Result<(), CliError> {
     }
     let decimation = (args.rate / args.sample_rate).round().max(1.0) as usize;
     let mut w = csv_sink(&args.output.out)?;
-    w.write_record(BwsSample::CSV_HEADER)?;
+    let mut header = BwsSample::CSV_HEADER.to_vec();
+    if args.extended {
+        header.extend(BwsSample::EXTENDED_HEADER);
+    }
+    w.write_record(header)?;
     let mut failure = None;
+    let mut row = Vec::with_capacity(15);
     run_bws(&scenario, decimation, |s| {
+        row.clear();
+        row.extend(s.csv_record());
+        if args.extended {
+            row.extend(s.extended_record());
+        }
         if failure.is_none() {
-            failure = files::write_number_row(&mut w, &s.csv_record()).err();
+            failure = files::write_number_row(&mut w, &row).err();
         }
     });
     if let Some(e) = failure {

@@ -215,6 +215,24 @@ fn cli_writes_the_documented_csv_header_and_a_summary() {
             "simulate",
             "bws",
             "--variant",
+            "1",
+            "--duration",
+            "0.01",
+            "--extended",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with(",lyapunov,s_a,s_p,lyapunov_rate"));
+    let out = std::process::Command::new(bin)
+        .args([
+            "simulate",
+            "bws",
+            "--variant",
             "3",
             "--controller",
             "pd",

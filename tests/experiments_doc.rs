@@ -17,12 +17,18 @@ fn tokens(text: &str) -> Vec<String> {
 
 #[test]
 fn committed_experiments_match_what_the_code_prints() {
-    let committed = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/experiments.md")).unwrap();
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/experiments.md"))
+            .unwrap();
     let mut progress = Vec::new();
     let fresh = run_all(&mut progress).unwrap();
     assert!(!progress.is_empty(), "long work reports progress");
     let (a, b) = (tokens(&committed), tokens(&fresh));
-    assert_eq!(a.len(), b.len(), "docs/experiments.md is stale: regenerate it");
+    assert_eq!(
+        a.len(),
+        b.len(),
+        "docs/experiments.md is stale: regenerate it"
+    );
     for (x, y) in a.iter().zip(&b) {
         match (x.parse::<f64>(), y.parse::<f64>()) {
             (Ok(u), Ok(v)) => assert!(

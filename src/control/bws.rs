@@ -246,6 +246,26 @@ mod tests {
     }
 
     proptest! {
+        /// Any finite state, set-point and support force gives finite outputs, and L >= 0.
+        #[test]
+        fn outputs_are_finite_for_finite_inputs(
+            phi in -20.0f64..20.0, phi_dot in -500.0f64..500.0,
+            x in -0.1f64..0.1, x_dot in -1.0f64..1.0,
+            f in 0.0f64..700.0, t in 0.0f64..100.0, pd in any::<bool>(), steps in 1usize..20,
+        ) {
+            let kind = if pd { BwsControllerKind::Pd } else { BwsControllerKind::PdCompensated };
+            let mut c = BwsController::new(kind, BwsGains::default(), BwsParams::default());
+            let s = BwsState { phi_rad: phi, phi_rad_per_s: phi_dot, x_m: x, x_m_per_s: x_dot };
+            for k in 0..steps {
+                let sp = crate::control::trajectory::PassivePattern::HealthyGait.setpoint(t + k as f64 * 5e-5);
+                let out = c.step(&s, &sp, f, 5e-5);
+                for v in [out.m_z, out.m_z_pd, out.m_z_comp, out.phi_d, out.phi_d_dot, out.phi_d_ddot, out.lyapunov, out.lyapunov_rate] {
+                    prop_assert!(v.is_finite());
+                }
+                prop_assert!(out.lyapunov >= 0.0 && out.lyapunov_rate <= 0.0);
+            }
+        }
+
         /// The closed-form phi_d'' equals the time derivative of eq. (10) along the plant's
         /// motion: compare with a central difference of phi_d' over a tiny step of the state.
         #[test]

@@ -65,6 +65,10 @@ pub struct BwsSample {
     pub m_z_comp: f64,
     pub support_force: f64,
     pub lyapunov: f64,
+    /// Sliding variables of eq. (3) and `L'` of eq. (18): in `--extended` CSV only.
+    pub s_a: f64,
+    pub s_p: f64,
+    pub lyapunov_rate: f64,
 }
 
 impl BwsSample {
@@ -82,6 +86,13 @@ impl BwsSample {
         "support_force",
         "lyapunov",
     ];
+
+    /// Columns `--extended` appends to [`Self::CSV_HEADER`].
+    pub const EXTENDED_HEADER: [&'static str; 3] = ["s_a", "s_p", "lyapunov_rate"];
+
+    pub fn extended_record(&self) -> [f64; 3] {
+        [self.s_a, self.s_p, self.lyapunov_rate]
+    }
 
     pub fn csv_record(&self) -> [f64; 12] {
         [
@@ -197,6 +208,9 @@ pub fn run_bws(
                 m_z_comp: out.m_z_comp,
                 support_force: sensors.support_force_n,
                 lyapunov: out.lyapunov,
+                s_a: out.s_a,
+                s_p: out.s_p,
+                lyapunov_rate: out.lyapunov_rate,
             });
         }
         if !(truth.x_m.abs() < DIVERGED_TRAVEL_M
