@@ -177,8 +177,23 @@ pub enum PassivePattern {
 }
 
 impl PassivePattern {
+    /// Angular frequency of the pattern's fundamental, rad/s (0 when it holds still).
+    pub fn fundamental_rad_per_s(&self) -> f64 {
+        match *self {
+            Self::PatientGait => 2.0 * PI,
+            Self::HealthyGait => 4.0 * PI,
+            Self::Sinusoid { frequency_hz, .. } => 2.0 * PI * frequency_hz,
+            Self::Hold => 0.0,
+        }
+    }
+
     pub fn setpoint(&self, t: f64) -> PassiveSetpoint {
-        // `a sin(w t)` terms with their derivatives, from one sin_cos of the base angle.
+        self.setpoint_from_phase((self.fundamental_rad_per_s() * t).sin_cos())
+    }
+
+    /// The set-point from `(sin, cos)` of the fundamental's phase: every pattern is a sum of
+    /// `a sin(k w t)` terms, so one phase gives all of them.
+    fn setpoint_from_phase(&self, base: (f64, f64)) -> PassiveSetpoint {
         let mut out = PassiveSetpoint::default();
         let mut add = |a: f64, w: f64, (s, c): (f64, f64)| {
             out.x_m += a * s;
@@ -186,22 +201,69 @@ impl PassivePattern {
             out.a_m_per_s2 -= a * w * w * s;
             out.jerk_m_per_s3 -= a * w * w * w * c;
         };
-        let double = |(s, c): (f64, f64)| (2.0 * s * c, c * c - s * s);
+        let w = self.fundamental_rad_per_s();
         match *self {
             Self::PatientGait => {
-                let base = (2.0 * PI * t).sin_cos();
-                add(0.008, 2.0 * PI, base);
-                add(-0.008, 4.0 * PI, double(base));
+                add(0.008, w, base);
+                add(
+                    -0.008,
+                    2.0 * w,
+                    (2.0 * base.0 * base.1, base.1 * base.1 - base.0 * base.0),
+                );
             }
-            Self::HealthyGait => add(0.006, 4.0 * PI, (4.0 * PI * t).sin_cos()),
-            Self::Sinusoid {
-                amplitude_m,
-                frequency_hz,
-            } => {
-                let w = 2.0 * PI * frequency_hz;
-                add(amplitude_m, w, (w * t).sin_cos());
-            }
+            Self::HealthyGait => add(0.006, w, base),
+            Self::Sinusoid { amplitude_m, .. } => add(amplitude_m, w, base),
             Self::Hold => {}
+        }
+        out
+    }
+
+    /// Samples at `t0 + k dt` for k = 0, 1, ... without a `sin_cos` per sample (the phase is
+    /// rotated by a fixed step and re-anchored exactly every [`RESYNC_SAMPLES`]), for the
+    /// 20 kHz BWS law.
+    pub fn sampler(&self, t0: f64, dt: f64) -> PassiveSampler {
+        let w = self.fundamental_rad_per_s();
+        PassiveSampler {
+            pattern: *self,
+            t0,
+            dt,
+            index: 0,
+            phase: (w * t0).sin_cos(),
+            step: (w * dt).sin_cos(),
+        }
+    }
+}
+
+/// Samples between exact re-anchorings of a [`PassiveSampler`]'s phase; the rotation's
+/// rounding grows by about 1e-16 per step, so the drift stays below 1e-12.
+pub const RESYNC_SAMPLES: u64 = 4096;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PassiveSampler {
+    pattern: PassivePattern,
+    t0: f64,
+    dt: f64,
+    index: u64,
+    phase: (f64, f64),
+    step: (f64, f64),
+}
+
+impl PassiveSampler {
+    /// Time of the next sample.
+    pub fn time_s(&self) -> f64 {
+        self.t0 + self.index as f64 * self.dt
+    }
+
+    /// The set-point at [`Self::time_s`], then advances one step.
+    pub fn next_setpoint(&mut self) -> PassiveSetpoint {
+        let out = self.pattern.setpoint_from_phase(self.phase);
+        self.index += 1;
+        if self.index % RESYNC_SAMPLES == 0 {
+            self.phase = (self.pattern.fundamental_rad_per_s() * self.time_s()).sin_cos();
+        } else {
+            let (s, c) = self.phase;
+            let (sd, cd) = self.step;
+            self.phase = (s * cd + c * sd, c * cd - s * sd);
         }
         out
     }
@@ -242,6 +304,29 @@ mod tests {
             assert!((PassivePattern::HealthyGait.setpoint(t).x_m - eq21).abs() < 1e-15);
             finite_difference_check(as_array(PassivePattern::PatientGait), t);
             finite_difference_check(as_array(PassivePattern::HealthyGait), t);
+        }
+    }
+
+    #[test]
+    fn sampler_matches_direct_evaluation() {
+        for pattern in [
+            PassivePattern::PatientGait,
+            PassivePattern::HealthyGait,
+            PassivePattern::Sinusoid {
+                amplitude_m: 0.01,
+                frequency_hz: 0.7,
+            },
+        ] {
+            let mut sampler = pattern.sampler(0.3, 5e-5);
+            for k in 0..50_000u32 {
+                let t = 0.3 + f64::from(k) * 5e-5;
+                let (a, b) = (sampler.next_setpoint(), pattern.setpoint(t));
+                assert!((a.x_m - b.x_m).abs() < 1e-14, "{pattern:?} at {t}");
+                assert!(
+                    (a.jerk_m_per_s3 - b.jerk_m_per_s3).abs()
+                        < 1e-9 * (1.0 + b.jerk_m_per_s3.abs())
+                );
+            }
         }
     }
 

@@ -155,6 +155,7 @@ pub fn run_bws(
     let decimation = decimation.max(1) as u64;
     // A countdown, not `k % decimation`: a division per 50 us step shows in the benchmark.
     let mut until_sample = 1;
+    let mut setpoints = scenario.pattern.sampler(0.0, dt);
 
     let mut passive = ErrorAccumulator::<1>::default();
     let mut active = ErrorAccumulator::<1>::default();
@@ -176,7 +177,7 @@ pub fn run_bws(
             x_m: sensors.x_m,
             x_m_per_s: sensors.x_m_per_s,
         };
-        let sp = scenario.pattern.setpoint(t);
+        let sp = setpoints.next_setpoint();
         let out = ctrl.step(&measured, &sp, f, dt);
         sim.step(out.m_z, f, dt);
 
