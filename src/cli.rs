@@ -87,9 +87,10 @@ pub struct OutputArgs {
     /// Print one JSON object of metrics instead of samples.
     #[arg(long)]
     pub summary: bool,
-    /// Simulated time in seconds.
-    #[arg(long, default_value_t = 3.0, value_parser = parse_duration)]
-    pub duration: f64,
+    /// Simulated time in seconds [default: 3 for bws; for limb3 12 with a named trajectory,
+    /// the table's length with a file].
+    #[arg(long, value_parser = parse_duration)]
+    pub duration: Option<f64>,
 }
 
 #[derive(Debug, Args)]
@@ -116,6 +117,7 @@ pub struct SimulateBwsArgs {
 
 #[derive(Debug, Args)]
 pub struct SimulateLimb3Args {
+    /// PFFC (eqs. 10-14), pure PID, or gravity-compensated PD (eq. 5).
     #[arg(long, value_parser = ["pffc", "pid", "pdg"])]
     pub controller: String,
     /// A named trajectory (gait, hip-sine, sine) or a CSV (t,hip,knee,ankle) / JSON file.
@@ -123,8 +125,8 @@ pub struct SimulateLimb3Args {
     pub trajectory: String,
     #[arg(long, default_value = "none", value_parser = ["none", "100g", "200g", "500g", "push"])]
     pub load: String,
-    /// Link the load acts on.
-    #[arg(long, default_value = "hip", value_parser = ["hip", "knee", "ankle"])]
+    /// Link whose cuff carries the load.
+    #[arg(long, default_value = "thigh", value_parser = ["thigh", "shank", "foot"])]
     pub load_link: String,
     #[command(flatten)]
     pub output: OutputArgs,
@@ -201,10 +203,10 @@ fn parse_rate(s: &str) -> Result<f64, String> {
     parse_positive(s, 1.0e6, "rate in Hz")
 }
 
-fn joint_index(name: &str) -> usize {
-    crate::model::limb3::JOINT_NAMES
+fn link_index(name: &str) -> usize {
+    ["thigh", "shank", "foot"]
         .iter()
-        .position(|j| *j == name)
+        .position(|l| *l == name)
         .unwrap_or(0)
 }
 
@@ -261,7 +263,7 @@ fn simulate_bws(args: &SimulateBwsArgs) -> Result<(), CliError> {
     let mut scenario = BwsScenario::variant(args.variant, kind).unwrap_or_else(|| {
         BwsScenario::variant(1, kind).unwrap_or_else(|| unreachable!("variant 1 exists"))
     });
-    scenario.duration_s = args.output.duration;
+    scenario.duration_s = args.output.duration.unwrap_or(3.0);
     scenario.control_rate_hz = args.rate;
     if let PlantArg::Mismatched = args.plant {
         scenario.sim = BwsSimConfig::mismatched();
@@ -297,6 +299,9 @@ fn simulate_bws(args: &SimulateBwsArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// Default length of a run on a named trajectory: three cycles of the 4 s gait.
+const NAMED_TRAJECTORY_S: f64 = 12.0;
+
 fn limb3_trajectory(spec: &str, duration_s: f64) -> Result<Limb3Trajectory, CliError> {
     if let Some(t) = Limb3Trajectory::named(spec, duration_s) {
         return Ok(t);
@@ -314,11 +319,18 @@ fn simulate_limb3(args: &SimulateLimb3Args) -> Result<(), CliError> {
     }
     let controller = Limb3ControllerConfig::from_name(&args.controller)
         .unwrap_or(Limb3ControllerConfig::Pffc(Default::default()));
-    let trajectory = limb3_trajectory(&args.trajectory, args.output.duration)?;
-    let mut scenario = Limb3Scenario::new(controller, trajectory, args.output.duration);
+    let trajectory = limb3_trajectory(
+        &args.trajectory,
+        args.output.duration.unwrap_or(NAMED_TRAJECTORY_S),
+    )?;
+    let duration_s = args
+        .output
+        .duration
+        .unwrap_or_else(|| trajectory.duration_s());
+    let mut scenario = Limb3Scenario::new(controller, trajectory, duration_s);
     scenario.sim.seed = args.seed;
     scenario.sim.disturbances =
-        DisturbanceSpec::named(&args.load, joint_index(&args.load_link)).unwrap_or_default();
+        DisturbanceSpec::named(&args.load, link_index(&args.load_link)).unwrap_or_default();
     if let Some(path) = &args.reference {
         scenario.reference = Some(files::read_reference(path)?);
     }

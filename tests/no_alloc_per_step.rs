@@ -102,13 +102,7 @@ fn limb_and_bws_steps_do_not_allocate() {
             let out = pffc.step(&input);
             sim.step(out.tau, 1e-3);
             for i in 0..20 {
-                let s = bws.sense();
-                let state = BwsState {
-                    phi_rad: s.phi_rad,
-                    phi_rad_per_s: s.phi_rad_per_s,
-                    x_m: s.x_m,
-                    x_m_per_s: s.x_m_per_s,
-                };
+                let state = bws.sense().state();
                 let ts = t + f64::from(i) * 5e-5;
                 let m = law.step(
                     &state,

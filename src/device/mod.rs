@@ -28,3 +28,15 @@ pub struct BwsSensors {
     /// Rope force from the load cell.
     pub support_force_n: f64,
 }
+
+impl BwsSensors {
+    /// The measured generalised coordinates, as the controller takes them.
+    pub fn state(&self) -> crate::model::bws::BwsState {
+        crate::model::bws::BwsState {
+            phi_rad: self.phi_rad,
+            phi_rad_per_s: self.phi_rad_per_s,
+            x_m: self.x_m,
+            x_m_per_s: self.x_m_per_s,
+        }
+    }
+}

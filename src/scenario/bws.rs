@@ -171,12 +171,7 @@ pub fn run_bws(
     for k in 0..steps {
         let t = k as f64 * dt;
         let sensors = sim.sense();
-        let measured = BwsState {
-            phi_rad: sensors.phi_rad,
-            phi_rad_per_s: sensors.phi_rad_per_s,
-            x_m: sensors.x_m,
-            x_m_per_s: sensors.x_m_per_s,
-        };
+        let measured = sensors.state();
         let sp = setpoints.next_setpoint();
         let out = ctrl.step(&measured, &sp, f, dt);
         sim.step(out.m_z, f, dt);
@@ -228,7 +223,8 @@ pub fn run_bws(
         controller: scenario.controller,
         support_force_n: f,
         control_rate_hz: scenario.control_rate_hz,
-        duration_s: passive.duration_s(),
+        // Counted, not summed: a sum of 60 000 dt drifts in the last digits.
+        duration_s: passive.samples() as f64 * dt,
         diverged: diverged_at_s.is_some(),
         diverged_at_s,
         passive_ise_m2_s: passive.ise()[0],

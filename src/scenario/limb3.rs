@@ -297,7 +297,8 @@ pub fn run_limb3(
     Ok(Limb3Summary {
         controller: scenario.controller.name(),
         metrics: Limb3Metrics {
-            duration_s: errors.duration_s(),
+            // Counted, not summed: a sum of 60 000 dt drifts in the last digits.
+            duration_s: errors.samples() as f64 * dt,
             ise_rad2_s: errors.ise(),
             rms_error_rad: errors.rms(),
             peak_error_rad: errors.peak(),
