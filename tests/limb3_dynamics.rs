@@ -342,3 +342,39 @@ fn cli_rejects_bad_vectors_without_panicking() {
         assert!(!err.contains("panicked"), "{err}");
     }
 }
+
+/// The seed's eqs. (1)-(3): the product of DH matrices `A_i` with `alpha = d = 0`, `a = l_i`.
+fn dh_tip(q: &Vector3<f64>) -> [Vector2<f64>; 3] {
+    let l = lengths();
+    let mut t = nalgebra::Matrix4::<f64>::identity();
+    let mut out = [Vector2::zeros(); 3];
+    for i in 0..3 {
+        let (s, c) = q[i].sin_cos();
+        #[rustfmt::skip]
+        let a = nalgebra::Matrix4::new(
+            c, -s, 0.0, l[i] * c,
+            s, c, 0.0, l[i] * s,
+            0.0, 0.0, 1.0, 0.0,
+            0.0, 0.0, 0.0, 1.0,
+        );
+        t *= a;
+        out[i] = Vector2::new(t[(0, 3)], t[(1, 3)]);
+    }
+    out
+}
+
+proptest! {
+    #[test]
+    fn forward_kinematics_is_the_seeds_dh_product(q in prop::array::uniform3(-4.0f64..4.0)) {
+        let model = Limb3::new(Limb3Params::default());
+        let q = Vector3::from(q);
+        let joints = model.joint_positions(&q);
+        let dh = dh_tip(&q);
+        prop_assert_eq!(joints[0], Vector2::zeros());
+        for i in 0..3 {
+            prop_assert!((joints[i + 1] - dh[i]).amax() < 1e-12);
+            let end = LinkPoint { link: i, distance_m: lengths()[i] };
+            prop_assert!((model.point_in_base(&q, end) - dh[i]).amax() < 1e-12);
+        }
+    }
+}
