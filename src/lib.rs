@@ -7,5 +7,6 @@
 pub mod cli;
 pub mod control;
 pub mod device;
+pub mod engine;
 pub mod model;
 pub mod scenario;
