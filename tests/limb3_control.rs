@@ -215,6 +215,7 @@ fn a_guiding_hand_moves_a_gravity_compensated_limb_along_its_target() {
         stiffness_n_per_m: 800.0,
         damping_ns_per_m: 20.0,
         max_force_n: 40.0,
+        start_s: 0.0,
     }];
     let summary = run_limb3(&s, |_| {}).unwrap();
     let rms = summary.metrics.rms_error_rad;

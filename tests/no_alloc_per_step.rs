@@ -58,6 +58,7 @@ fn limb_and_bws_steps_do_not_allocate() {
                 stiffness_n_per_m: 100.0,
                 damping_ns_per_m: 2.0,
                 max_force_n: 10.0,
+                start_s: 0.0,
             },
         ],
         ..Default::default()

@@ -1,10 +1,56 @@
 //! Devices: what the controller reads and what it commands. `sim` integrates `model` and
 //! produces the readings real hardware would give (quantised encoders, noisy saturating load
-//! cells, saturating drives).
+//! cells, saturating drives). The engine drives any [`Device`] without knowing which.
 
 pub mod sim;
 
 use serde::{Deserialize, Serialize};
+
+pub use crate::engine::mode::DeviceKind;
+
+/// One reading, of whichever device this is.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case", tag = "device")]
+pub enum Reading {
+    Limb3(Limb3Sensors),
+    Bws(BwsSensors),
+}
+
+/// What the engine asks the device to do until the next write.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum Actuation {
+    /// Drives off: no torque (the limb's gearboxes and friction hold what they can).
+    Off,
+    Limb3Torque {
+        torque_nm: [f64; 3],
+    },
+    BwsTorque {
+        motor_torque_nm: f64,
+        support_force_n: f64,
+    },
+}
+
+/// Device failures, `Copy` so the real-time loop can carry them without allocating.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, thiserror::Error)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum DeviceError {
+    #[error("the link to the device is lost")]
+    LinkLost,
+    #[error("the device reported fault flags {flags:#x}")]
+    Fault { flags: u32 },
+    #[error("this actuation does not fit this device")]
+    WrongActuation,
+}
+
+/// A device the engine can drive: simulated or hardware.
+pub trait Device: Send {
+    fn kind(&self) -> DeviceKind;
+    /// The latest reading.
+    fn read(&mut self) -> Result<Reading, DeviceError>;
+    /// Applies `actuation` for the next `dt` seconds (a simulator integrates over them).
+    fn write(&mut self, actuation: &Actuation, dt: f64) -> Result<(), DeviceError>;
+}
 
 /// One reading of the limb robot's sensors.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -3,6 +3,7 @@
 //! ties them to a device through lock-free queues is the next step of issue 3.
 
 pub mod clock;
+pub mod core;
 pub mod mode;
 pub mod supervisor;
 pub mod timing;

@@ -59,6 +59,7 @@ pub enum Mode {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Resumable {
+    Training { joints: JointMask },
     Run { joints: JointMask },
     Bws,
 }
@@ -153,6 +154,10 @@ pub fn transition(
                 Err(Refusal::WrongDevice)
             }
         }
+        (Training { joints }, Request::Pause) => Ok(Paused {
+            resume_to: Resumable::Training { joints: *joints },
+            by_watchdog: false,
+        }),
         (Run { joints }, Request::Pause) => Ok(Paused {
             resume_to: Resumable::Run { joints: *joints },
             by_watchdog: false,
@@ -164,6 +169,7 @@ pub fn transition(
         (Paused { .. }, Request::Pause) => Ok(*mode),
         (_, Request::Pause) => Err(Refusal::NothingToPause),
         (Paused { resume_to, .. }, Request::Resume) => Ok(match resume_to {
+            Resumable::Training { joints } => Training { joints: *joints },
             Resumable::Run { joints } => Run { joints: *joints },
             Resumable::Bws => Bws,
         }),

@@ -5,7 +5,9 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::time::Duration;
 
-/// Values are nanoseconds from 1 ns to 10 s at 3 significant digits.
+/// Values are nanoseconds from 1 us to 10 s at 2 significant digits (1 % resolution): few
+/// enough buckets that a summary costs microseconds, so the loop can publish one itself.
+const MIN_NS: u64 = 1_000;
 const MAX_NS: u64 = 10_000_000_000;
 
 pub struct TickTiming {
@@ -43,7 +45,7 @@ pub struct TimingError(#[from] hdrhistogram::CreationError);
 
 impl TickTiming {
     pub fn new(nominal: Duration) -> Result<Self, TimingError> {
-        let make = || Histogram::<u64>::new_with_bounds(1, MAX_NS, 3);
+        let make = || Histogram::<u64>::new_with_bounds(MIN_NS, MAX_NS, 2);
         Ok(Self {
             nominal_ns: nominal.as_nanos() as u64,
             period: make()?,
@@ -65,7 +67,7 @@ impl TickTiming {
                 .saturating_record(period.abs_diff(self.nominal_ns).max(1));
         }
         let compute = end.saturating_sub(start).as_nanos() as u64;
-        self.compute.saturating_record(compute.max(1));
+        self.compute.saturating_record(compute.max(MIN_NS));
         if compute > self.nominal_ns {
             self.misses += 1;
         }
@@ -120,9 +122,10 @@ mod tests {
         let s = t.summary();
         assert_eq!(s.ticks, 1000);
         assert_eq!(s.deadline_misses, 10);
-        assert!((s.period.p50_us - 1000.0).abs() < 1.0, "{s:?}");
-        assert!((s.jitter.max_us - 300.0).abs() < 1.0, "{s:?}");
-        assert!((s.compute.p50_us - 100.0).abs() < 0.5, "{s:?}");
-        assert!((s.compute.max_us - 1200.0).abs() < 2.0, "{s:?}");
+        // 2 significant digits: within 1 %.
+        assert!((s.period.p50_us - 1000.0).abs() < 10.0, "{s:?}");
+        assert!((s.jitter.max_us - 300.0).abs() < 3.0, "{s:?}");
+        assert!((s.compute.p50_us - 100.0).abs() < 1.0, "{s:?}");
+        assert!((s.compute.max_us - 1200.0).abs() < 12.0, "{s:?}");
     }
 }

@@ -42,6 +42,9 @@ pub enum DisturbanceSpec {
         stiffness_n_per_m: f64,
         damping_ns_per_m: f64,
         max_force_n: f64,
+        /// When the hand takes hold; the target is followed from its own time 0 then.
+        #[serde(default)]
+        start_s: f64,
     },
 }
 
@@ -91,6 +94,7 @@ pub enum Disturbance {
         stiffness: f64,
         damping: f64,
         max_force_n: f64,
+        start_s: f64,
         target: Box<Limb3Trajectory>,
     },
 }
@@ -135,11 +139,13 @@ impl Disturbance {
                 stiffness_n_per_m,
                 damping_ns_per_m,
                 max_force_n,
+                start_s,
             } => target.map(|t| Self::GuidingHand {
                 links: *links,
                 stiffness: *stiffness_n_per_m,
                 damping: *damping_ns_per_m,
                 max_force_n: *max_force_n,
+                start_s: *start_s,
                 target: Box::new(t.clone()),
             }),
         }
@@ -193,9 +199,13 @@ impl Disturbance {
                 stiffness,
                 damping,
                 max_force_n,
+                start_s,
                 target,
             } => {
-                let sp = target.setpoint(t);
+                if t < *start_s {
+                    return;
+                }
+                let sp = target.setpoint(t - start_s);
                 let q_target = Vector3::from(sp.q);
                 let qd_target = Vector3::from(sp.qd);
                 for (i, cuff) in cuffs.iter().enumerate() {

@@ -2,6 +2,7 @@
 //! bit-identical outputs.
 
 pub mod bws;
+pub mod device;
 pub mod disturbance;
 pub mod integrator;
 pub mod limb3;
