@@ -456,8 +456,7 @@ fn run_repeats_and_finishes_back_in_idle() {
     let last_set = rig
         .samples
         .iter()
-        .filter(|s| s.mode == ModeTag::Run)
-        .next_back()
+        .rfind(|s| s.mode == ModeTag::Run)
         .unwrap()
         .q_set[0];
     assert!((last_set - end).abs() < 1e-3, "{last_set} vs {end}");
