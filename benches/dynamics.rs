@@ -75,5 +75,35 @@ fn steps(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, dynamics, steps);
+fn engine_tick(c: &mut Criterion) {
+    use rehab_console::device::sim::device::SimLimb3Device;
+    use rehab_console::engine::core::{EngineCommand, EngineConfig, EngineCore};
+    use rehab_console::engine::mode::{JointMask, Request};
+    // Long enough that the Run never finishes inside the measurement.
+    let trajectory = Limb3Trajectory::gait(4.0, 0.6, 1.0e6);
+    let start = trajectory.setpoint(0.0);
+    let sim = Limb3Sim::new(Limb3SimConfig::default(), None, start.q, start.qd).unwrap();
+    let (mut core, mut q) = EngineCore::new(SimLimb3Device::new(sim), EngineConfig::default());
+    q.commands
+        .push(EngineCommand::LoadTrajectory(Box::new(trajectory)))
+        .unwrap();
+    q.commands
+        .push(EngineCommand::Request(Request::StartRun {
+            joints: JointMask::ALL,
+        }))
+        .unwrap();
+    let mut k = 0u64;
+    c.bench_function("engine/limb3_run_pffc_tick", |b| {
+        b.iter(|| {
+            if k % 100 == 0 {
+                let _ = q.commands.push(EngineCommand::Heartbeat);
+            }
+            core.tick();
+            while q.samples.pop().is_ok() {}
+            k += 1;
+        })
+    });
+}
+
+criterion_group!(benches, dynamics, steps, engine_tick);
 criterion_main!(benches);

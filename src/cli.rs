@@ -40,6 +40,28 @@ pub enum Command {
     Simulate(SimulateCommand),
     /// Runs the seeds' experiments and prints the comparison tables (Markdown).
     Experiments(ExperimentsArgs),
+    /// Real-time benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// The 1 kHz loop in real time, idle and with the other core loaded.
+    Engine(BenchEngineArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchEngineArgs {
+    /// Seconds per run (two runs).
+    #[arg(long, default_value_t = 10.0, value_parser = parse_duration)]
+    pub seconds: f64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Busy-wait before each deadline, microseconds (the rest of the period is slept).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(0..=1000))]
+    pub spin_us: u64,
 }
 
 #[derive(Debug, Args)]
@@ -166,6 +188,8 @@ pub enum CliError {
     Singular,
     #[error("--save-reference and --reference together would overwrite the reference being used")]
     ReferenceConflict,
+    #[error(transparent)]
+    Bench(#[from] crate::engine::bench::BenchError),
 }
 
 pub fn parse_triplet(s: &str) -> Result<[f64; 3], String> {
@@ -215,6 +239,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Dynamics(args) => dynamics(&args),
         Command::Simulate(SimulateCommand::Bws(args)) => simulate_bws(&args),
         Command::Simulate(SimulateCommand::Limb3(args)) => simulate_limb3(&args),
+        Command::Bench(BenchCommand::Engine(args)) => bench_engine(&args),
         Command::Experiments(args) => {
             let report = experiments::run_all(&mut std::io::stderr())?;
             print!("{report}");
@@ -368,6 +393,52 @@ fn simulate_limb3(args: &SimulateLimb3Args) -> Result<(), CliError> {
     }
     if args.output.summary {
         println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(())
+}
+
+fn bench_engine(args: &BenchEngineArgs) -> Result<(), CliError> {
+    eprintln!(
+        "bench engine: two runs of {} s (idle, then loaded)...",
+        args.seconds
+    );
+    let runs =
+        crate::engine::bench::run(args.seconds, std::time::Duration::from_micros(args.spin_us))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&runs)?);
+        return Ok(());
+    }
+    let scheduler = if runs.iter().all(|r| r.status.realtime) {
+        "SCHED_FIFO"
+    } else {
+        "the normal scheduler (no real-time privilege)"
+    };
+    println!(
+        "1 kHz engine on the simulated limb, PFFC replaying the gait, {} s per run, under {scheduler}",
+        args.seconds
+    );
+    println!("| load | ticks | deadline misses | period p50 / p99 / p99.9 / max (us) | jitter p50 / p99 / p99.9 / max (us) | compute p50 / p99 / max (us) | samples dropped |");
+    println!("|---|---|---|---|---|---|---|");
+    for r in &runs {
+        let t = &r.status.timing;
+        let p = |x: &crate::engine::timing::Percentiles| {
+            format!(
+                "{:.0} / {:.0} / {:.0} / {:.0}",
+                x.p50_us, x.p99_us, x.p999_us, x.max_us
+            )
+        };
+        println!(
+            "| {} | {} | {} | {} | {} | {:.1} / {:.1} / {:.1} | {} |",
+            r.load,
+            t.ticks,
+            t.deadline_misses,
+            p(&t.period),
+            p(&t.jitter),
+            t.compute.p50_us,
+            t.compute.p99_us,
+            t.compute.max_us,
+            r.status.dropped.samples
+        );
     }
     Ok(())
 }

@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use rehab_console::control::bws::{BwsController, BwsControllerKind, BwsGains};
 use rehab_console::control::limb3::{
@@ -21,11 +21,15 @@ use rehab_console::model::limb3::{Limb3, Limb3Params};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // Per thread: the test harness runs tests in parallel threads, and their allocations
+    // must not count against each other. A const-initialised Cell needs no allocation.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -37,9 +41,9 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn allocations_during(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = ALLOCATIONS.with(Cell::get);
     f();
-    ALLOCATIONS.load(Ordering::Relaxed) - before
+    ALLOCATIONS.with(Cell::get) - before
 }
 
 #[test]
@@ -118,4 +122,98 @@ fn limb_and_bws_steps_do_not_allocate() {
     assert_eq!(count, 0, "{count} allocations in 3000 ticks");
     // The counter does count: a Vec allocates.
     assert!(allocations_during(|| drop(std::hint::black_box(vec![1u8; 16]))) > 0);
+}
+
+#[test]
+fn engine_ticks_do_not_allocate_in_any_mode() {
+    use rehab_console::device::sim::device::{SimBwsDevice, SimLimb3Device};
+    use rehab_console::engine::core::{BwsOptions, EngineCommand, EngineConfig, EngineCore};
+    use rehab_console::engine::mode::{JointMask, Request};
+    use rehab_console::engine::timing::TickTiming;
+    use rehab_console::scenario::limb3::ReferenceTorque;
+
+    let trajectory = Limb3Trajectory::named("gait", 4.0).unwrap();
+    let start = trajectory.setpoint(0.0);
+    let sim = Limb3Sim::new(Limb3SimConfig::default(), None, start.q, start.qd).unwrap();
+    let (mut core, mut q) = EngineCore::new(SimLimb3Device::new(sim), EngineConfig::default());
+    let reference = ReferenceTorque {
+        time_s: vec![0.0, 10.0],
+        tau_r_nm: vec![[0.0; 3]; 2],
+        tau_joint_nm: vec![[0.0; 3]; 2],
+    };
+    let mut timing = TickTiming::new(std::time::Duration::from_millis(1)).unwrap();
+    // Commands are boxed on the async side, before the counting starts.
+    let commands = vec![
+        EngineCommand::LoadTrajectory(Box::new(trajectory)),
+        EngineCommand::LoadReference(Box::new(reference)),
+        EngineCommand::Request(Request::Calibrate),
+    ];
+    for c in commands {
+        q.commands.push(c).unwrap();
+    }
+    let mut t = std::time::Duration::ZERO;
+    let mut step = |core: &mut EngineCore<SimLimb3Device>,
+                    q: &mut rehab_console::engine::core::EngineQueues,
+                    requests: &[Request]| {
+        for r in requests {
+            q.commands.push(EngineCommand::Request(*r)).unwrap();
+        }
+        for _ in 0..1500 {
+            let _ = q.commands.push(EngineCommand::Heartbeat);
+            core.tick();
+            t += std::time::Duration::from_millis(1);
+            timing.record(t, t + std::time::Duration::from_micros(5));
+            while q.samples.pop().is_ok() {}
+            while q.events.pop().is_ok() {}
+        }
+        let _ = timing.summary();
+    };
+    step(&mut core, &mut q, &[]);
+    let phases = [
+        vec![
+            Request::Stop,
+            Request::StartTraining {
+                joints: JointMask::one(1),
+            },
+        ],
+        vec![
+            Request::Stop,
+            Request::StartRun {
+                joints: JointMask::ALL,
+            },
+        ],
+        vec![Request::Pause],
+        vec![Request::Resume],
+        vec![Request::EStop],
+        vec![Request::ResetStop],
+    ];
+    let mut count = 0;
+    for (i, requests) in phases.iter().enumerate() {
+        let c = allocations_during(|| step(&mut core, &mut q, requests));
+        assert_eq!(c, 0, "phase {i} ({requests:?}) allocated {c} times");
+        count += c;
+    }
+    assert_eq!(count, 0, "{count} allocations in the limb engine's ticks");
+
+    let bws = BwsSim::new(BwsSimConfig::default(), BwsState::default());
+    let (mut core, mut q) = EngineCore::new(SimBwsDevice::new(bws), EngineConfig::default());
+    q.commands
+        .push(EngineCommand::SetBwsOptions(BwsOptions {
+            support_force_n: 200.0,
+            pattern: PassivePattern::HealthyGait,
+            ..Default::default()
+        }))
+        .unwrap();
+    let count = allocations_during(|| {
+        q.commands
+            .push(EngineCommand::Request(Request::StartBws))
+            .unwrap();
+        for _ in 0..3000 {
+            let _ = q.commands.push(EngineCommand::Heartbeat);
+            core.tick();
+            while q.samples.pop().is_ok() {}
+            while q.events.pop().is_ok() {}
+        }
+    });
+    assert_eq!(count, 0, "{count} allocations in the BWS engine's ticks");
 }

@@ -19,8 +19,11 @@ pub struct RealClock {
 }
 
 impl RealClock {
-    /// Busy-wait margin: above the typical wake-up latency of a loaded Linux box.
-    pub const DEFAULT_SPIN: Duration = Duration::from_micros(200);
+    /// Busy-wait margin. Measured with `rehab-console bench engine` on the 2-core VM this
+    /// project runs on: with 200 us, wake-ups from an idle core came up to 9 ms late at
+    /// p99.9 (the hypervisor parks idle vCPUs) and p99 jitter was 97 us; with 500 us, p99
+    /// jitter fell to the histogram's 1 us floor. The price is half a core spent spinning.
+    pub const DEFAULT_SPIN: Duration = Duration::from_micros(500);
 
     pub fn new() -> Self {
         Self::with_spin(Self::DEFAULT_SPIN)

@@ -1,9 +1,12 @@
-//! The real-time side. This session lands its pure building blocks: the injected clock, tick
-//! timing histograms, the mode state machine and the safety supervisor; the thread that
-//! ties them to a device through lock-free queues is the next step of issue 3.
+//! The real-time side: `core` is one tick (modes, supervisor, queues), `runtime` the thread
+//! that runs it on a deadline schedule, `clock` the injected time, `timing` the per-tick
+//! histograms, `mode` the state machine, `supervisor` the safety checks, `bench` the
+//! real-time benchmark.
 
+pub mod bench;
 pub mod clock;
 pub mod core;
 pub mod mode;
+pub mod runtime;
 pub mod supervisor;
 pub mod timing;
