@@ -5,7 +5,7 @@
 // Tests may panic: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use rehab_console::control::trajectory::{Limb3Trajectory, PassivePattern, TrajectoryTable};
+use rehab_console::control::trajectory::{Limb3Trajectory, PassivePattern, RecordedPattern};
 use rehab_console::device::sim::bws::{BwsSim, BwsSimConfig};
 use rehab_console::device::sim::device::{SimBwsDevice, SimLimb3Device};
 use rehab_console::device::sim::disturbance::DisturbanceSpec;
@@ -16,6 +16,7 @@ use rehab_console::engine::core::{
     ModeTag, RunOptions, SAMPLE_QUEUE,
 };
 use rehab_console::engine::mode::{JointMask, Mode, Refusal, Request};
+use rehab_console::engine::recording::{reference_torque, trained_trajectory};
 use rehab_console::engine::supervisor::StopCause;
 use rehab_console::model::bws::BwsState;
 
@@ -499,11 +500,9 @@ fn trained_trajectory_replays_within_bound_of_the_offline_simulation() {
         - trained.iter().map(|s| s.q[1]).fold(f64::INFINITY, f64::min);
     assert!(swing > 0.4, "knee swing {swing} rad");
     // What a recorder keeps: every 20th tick (50 Hz), times from 0.
-    let t0 = trained[0].t_s;
-    let table = TrajectoryTable {
-        time_s: trained.iter().step_by(20).map(|s| s.t_s - t0).collect(),
-        angles_rad: trained.iter().step_by(20).map(|s| s.q).collect(),
-    };
+    let table = trained_trajectory(&rig.samples, 20).unwrap();
+    assert_eq!(table.time_s[0], 0.0);
+    assert!((table.time_s[1] - 0.02).abs() < 1e-9);
     let replay = Limb3Trajectory::from_table(&table).unwrap();
 
     // The same replay offline, on the same kind of plant, with no hand.
@@ -589,4 +588,85 @@ fn bws_holds_a_ramped_support_force_and_follows_its_pattern() {
         .map(|w| (w[1].m_z - w[0].m_z).abs())
         .fold(0.0, f64::max);
     assert!(worst < 0.05, "largest motor torque step {worst} Nm");
+}
+
+#[test]
+fn the_first_unloaded_run_becomes_the_reference_for_loaded_runs() {
+    let gait = || Limb3Trajectory::gait(4.0, 0.6, 8.0);
+    let start = gait().setpoint(0.0).q;
+    let run = |load: &str, reference: Option<rehab_console::scenario::limb3::ReferenceTorque>| {
+        let device = limb(DisturbanceSpec::named(load, 0).unwrap(), start, None);
+        let mut rig = Rig::new(device, EngineConfig::default());
+        rig.send(EngineCommand::LoadTrajectory(Box::new(gait())));
+        if let Some(r) = reference {
+            rig.send(EngineCommand::LoadReference(Box::new(r)));
+        }
+        // Idle (holding) for a second first, as a session does.
+        rig.run(1000, true);
+        rig.request(Request::StartRun {
+            joints: JointMask::ALL,
+        });
+        rig.run(10_000, true);
+        rig
+    };
+    let unloaded = run("none", None);
+    let reference = reference_torque(&unloaded.samples).unwrap();
+    // Indexed by trajectory time, over the whole trajectory, one row per replay tick.
+    assert!(reference.time_s.windows(2).all(|w| w[1] > w[0]));
+    assert!(*reference.time_s.last().unwrap() > 7.9);
+    let hip_ise = |rig: &Rig<SimLimb3Device>| {
+        rig.samples
+            .iter()
+            .filter(|s| s.mode == ModeTag::Run)
+            .map(|s| s.e[0] * s.e[0] * 1e-3)
+            .sum::<f64>()
+    };
+    let loaded = run("500g", Some(reference.clone()));
+    // The force loop tracks tau_R: the loaded samples carry it.
+    assert!(loaded.samples.iter().any(|s| s.tau_ref != [0.0; 3]));
+    let (a, b) = (hip_ise(&unloaded), hip_ise(&loaded));
+    assert!(
+        b < 1.25 * a,
+        "hip ISE unloaded {a}, with 500 g against the reference {b}"
+    );
+}
+
+#[test]
+fn bws_follows_a_recorded_pattern_and_a_share_of_body_weight() {
+    // The healthy-gait pattern, recorded at 100 Hz over one 0.5 s cycle, looped.
+    let times: Vec<f64> = (0..=50).map(|k| f64::from(k) * 0.01).collect();
+    let xs: Vec<f64> = times
+        .iter()
+        .map(|t| PassivePattern::HealthyGait.setpoint(*t).x_m)
+        .collect();
+    let recorded = RecordedPattern::new(&times, &xs).unwrap();
+    let sim = BwsSim::new(BwsSimConfig::default(), BwsState::default());
+    let mut rig = Rig::new(SimBwsDevice::new(sim), EngineConfig::default());
+    rig.send(EngineCommand::LoadBwsPattern(Box::new(recorded)));
+    // 30 % of 70 kg.
+    let options = BwsOptions::percent_body_weight(
+        30.0,
+        70.0,
+        PassivePattern::Recorded,
+        rehab_console::control::bws::BwsControllerKind::PdCompensated,
+    );
+    assert!((options.support_force_n - 206.01).abs() < 0.01);
+    rig.send(EngineCommand::SetBwsOptions(options));
+    rig.request(Request::StartBws);
+    rig.run(5000, true);
+    let last_second = &rig.samples[rig.samples.len() - 1000..];
+    // It moves like the pattern it recorded (amplitude 6 mm) and tracks it to micrometres.
+    let swing = last_second
+        .iter()
+        .map(|s| s.x_d)
+        .fold(f64::NEG_INFINITY, f64::max)
+        - last_second
+            .iter()
+            .map(|s| s.x_d)
+            .fold(f64::INFINITY, f64::min);
+    assert!((swing - 0.012).abs() < 0.001, "{swing}");
+    let worst = last_second.iter().map(|s| s.e_p.abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-4, "{worst}");
+    let mean = last_second.iter().map(|s| s.support_force).sum::<f64>() / 1000.0;
+    assert!((mean - 206.0).abs() < 5.0, "{mean}");
 }

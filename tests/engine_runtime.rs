@@ -81,7 +81,39 @@ fn cli_bench_engine_reports_both_runs() {
     assert_eq!(runs[1]["load"], "cpu hog + allocation churn");
     for r in runs {
         let ticks = r["status"]["timing"]["ticks"].as_u64().unwrap();
-        assert!((150..=330).contains(&ticks), "{ticks}");
+        // 0.3 s, plus up to a polling interval and the shutdown.
+        assert!((150..=400).contains(&ticks), "{ticks}");
         assert!(r["samples_received"].as_u64().unwrap() > 100);
     }
+}
+
+#[test]
+fn with_a_simulated_clock_the_loop_runs_faster_than_real_time_on_exact_periods() {
+    use rehab_console::engine::clock::SimClock;
+    let sim = Limb3Sim::new(Limb3SimConfig::default(), None, [0.0; 3], [0.0; 3]).unwrap();
+    let (core, queues) = EngineCore::new(SimLimb3Device::new(sim), EngineConfig::default());
+    let mut engine = spawn(core, queues, SimClock::new(), 1000.0).unwrap();
+    let began = Instant::now();
+    // Poll status until 20 simulated seconds have passed (a status report every 250 ticks).
+    let mut status = engine.status();
+    while status.tick < 20_000 && began.elapsed() < Duration::from_secs(60) {
+        while engine.queues.samples.pop().is_ok() {}
+        std::thread::yield_now();
+        status = engine.status();
+    }
+    let wall = began.elapsed();
+    let last = engine.shutdown().unwrap();
+    assert!(last.tick >= 20_000, "{}", last.tick);
+    assert!(
+        wall < Duration::from_secs(20),
+        "20 simulated seconds took {wall:?}"
+    );
+    // The simulated clock wakes exactly on every deadline: periods of exactly 1 ms.
+    assert!(
+        (last.timing.period.p50_us - 1000.0).abs() < 10.0
+            && (last.timing.period.max_us - 1000.0).abs() < 10.0,
+        "{:?}",
+        last.timing
+    );
+    assert_eq!(last.timing.deadline_misses, 0);
 }

@@ -174,6 +174,9 @@ pub enum PassivePattern {
     Sinusoid { amplitude_m: f64, frequency_hz: f64 },
     /// Hold the chair still: constant-force support.
     Hold,
+    /// A recorded pattern, looped; its samples travel separately (see
+    /// [`RecordedPattern`]), so this variant stays `Copy`. Evaluated alone it holds still.
+    Recorded,
 }
 
 impl PassivePattern {
@@ -183,7 +186,7 @@ impl PassivePattern {
             Self::PatientGait => 2.0 * PI,
             Self::HealthyGait => 4.0 * PI,
             Self::Sinusoid { frequency_hz, .. } => 2.0 * PI * frequency_hz,
-            Self::Hold => 0.0,
+            Self::Hold | Self::Recorded => 0.0,
         }
     }
 
@@ -213,7 +216,7 @@ impl PassivePattern {
             }
             Self::HealthyGait => add(0.006, w, base),
             Self::Sinusoid { amplitude_m, .. } => add(amplitude_m, w, base),
-            Self::Hold => {}
+            Self::Hold | Self::Recorded => {}
         }
         out
     }
@@ -358,6 +361,41 @@ mod tests {
                     assert!((a - mid.qdd[j]).abs() < 1e-3, "{traj:?} a");
                 }
             }
+        }
+    }
+}
+
+/// A recorded passive-part pattern (time, position), looped over its length: a natural
+/// cubic spline gives position and its first three derivatives.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedPattern {
+    spline: CubicSpline,
+}
+
+impl RecordedPattern {
+    pub fn new(time_s: &[f64], x_m: &[f64]) -> Result<Self, SplineError> {
+        Ok(Self {
+            spline: CubicSpline::natural(time_s, x_m)?,
+        })
+    }
+
+    pub fn period_s(&self) -> f64 {
+        self.spline.end() - self.spline.start()
+    }
+
+    pub fn setpoint(&self, t: f64) -> PassiveSetpoint {
+        let period = self.period_s();
+        let local = if period > 0.0 {
+            t.rem_euclid(period)
+        } else {
+            0.0
+        };
+        let d = self.spline.evaluate(self.spline.start() + local);
+        PassiveSetpoint {
+            x_m: d.value,
+            v_m_per_s: d.first,
+            a_m_per_s2: d.second,
+            jerk_m_per_s3: d.third,
         }
     }
 }

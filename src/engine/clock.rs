@@ -9,6 +9,11 @@ pub trait Clock: Send {
     fn now(&self) -> Duration;
     /// Returns once `now() >= deadline`, with the time it returned at.
     fn wait_until(&mut self, deadline: Duration) -> Duration;
+    /// Whether a loop on this clock should ask for real-time scheduling. A simulated clock
+    /// never waits, so a loop on it must not hog a core at real-time priority.
+    fn wants_realtime_priority(&self) -> bool {
+        true
+    }
 }
 
 /// `Instant`-based. Sleeping is coarse (the kernel wakes us tens of microseconds late), so
@@ -89,6 +94,10 @@ impl Clock for SimClock {
     fn wait_until(&mut self, deadline: Duration) -> Duration {
         self.now = self.now.max(deadline);
         self.now
+    }
+
+    fn wants_realtime_priority(&self) -> bool {
+        false
     }
 }
 

@@ -13,7 +13,9 @@ use crate::control::bws::{BwsController, BwsControllerKind, BwsGains};
 use crate::control::limb3::{
     DriveLimits, Limb3ControlInput, Limb3Controller, Limb3ControllerConfig, PffcGains,
 };
-use crate::control::trajectory::{JointSetpoint, Limb3Trajectory, PassivePattern, PassiveSetpoint};
+use crate::control::trajectory::{
+    JointSetpoint, Limb3Trajectory, PassivePattern, PassiveSetpoint, RecordedPattern,
+};
 use crate::control::velocity::FilteredDerivative;
 use crate::device::{Actuation, Device, Reading};
 use crate::model::bws::BwsParams;
@@ -107,6 +109,23 @@ pub struct BwsOptions {
     pub controller: BwsControllerKind,
 }
 
+impl BwsOptions {
+    /// Support as a share of the patient's weight; the seed's 300 N is 44 % of 70 kg, and
+    /// more than half is not used in practice.
+    pub fn percent_body_weight(
+        percent: f64,
+        body_mass_kg: f64,
+        pattern: PassivePattern,
+        controller: BwsControllerKind,
+    ) -> Self {
+        Self {
+            support_force_n: percent / 100.0 * body_mass_kg * crate::model::STANDARD_GRAVITY,
+            pattern,
+            controller,
+        }
+    }
+}
+
 impl Default for BwsOptions {
     fn default() -> Self {
         Self {
@@ -125,6 +144,8 @@ pub enum EngineCommand {
     Heartbeat,
     LoadTrajectory(Box<Limb3Trajectory>),
     LoadReference(Box<ReferenceTorque>),
+    /// The pattern `PassivePattern::Recorded` follows.
+    LoadBwsPattern(Box<RecordedPattern>),
     SetRunOptions(RunOptions),
     SetBwsOptions(BwsOptions),
     /// Calibrate mode: move one joint's hold set-point at this speed (0 stops it).
@@ -141,6 +162,7 @@ pub enum EngineCommand {
 pub enum Garbage {
     Trajectory(Box<Limb3Trajectory>),
     Reference(Box<ReferenceTorque>),
+    BwsPattern(Box<RecordedPattern>),
 }
 
 /// Things a therapist must see, as they happen.
@@ -208,6 +230,8 @@ pub struct EngineSample {
     pub tau_force: [f64; 3],
     pub tau_h: [f64; 3],
     pub tau_ref: [f64; 3],
+    /// Trajectory time while a Run replays (the reference torque is indexed by it).
+    pub traj_t_s: Option<f64>,
     pub cuff_force_n: [[f64; 2]; 3],
     pub x_d: f64,
     pub x: f64,
@@ -275,6 +299,8 @@ pub struct EngineCore<D: Device> {
     run_phase: RunPhase,
     /// Trajectory time of the replay (runs slower during the ramps and with `speed`).
     replay_t_s: f64,
+    /// What this tick's sample reports of the replay: trajectory time and `tau_R`.
+    replay_report: (Option<f64>, [f64; 3]),
     /// Tick at which the replay clock began to slow for the trajectory's end.
     ramp_down_from: Option<u64>,
     repetition: u32,
@@ -295,6 +321,7 @@ pub struct EngineCore<D: Device> {
     bws_options: BwsOptions,
     bws_force_n: f64,
     bws_force_ramp: ForceRamp,
+    bws_recorded: Option<Box<RecordedPattern>>,
     last_bws_phi: f64,
     bws_t_s: f64,
     last_bws_torque: f64,
@@ -337,6 +364,7 @@ impl<D: Device> EngineCore<D> {
             run_phase: RunPhase::Replay { started_tick: 0 },
             replay_t_s: 0.0,
             ramp_down_from: None,
+            replay_report: (None, [0.0; 3]),
             repetition: 0,
             trajectory: None,
             reference: None,
@@ -358,6 +386,7 @@ impl<D: Device> EngineCore<D> {
             bws_options: BwsOptions::default(),
             bws_force_n: 0.0,
             bws_force_ramp: ForceRamp::default(),
+            bws_recorded: None,
             last_bws_phi: 0.0,
             bws_t_s: 0.0,
             last_bws_torque: 0.0,
@@ -430,6 +459,11 @@ impl<D: Device> EngineCore<D> {
             EngineCommand::LoadReference(r) => {
                 if let Some(old) = self.reference.replace(r) {
                     self.discard(Garbage::Reference(old));
+                }
+            }
+            EngineCommand::LoadBwsPattern(p) => {
+                if let Some(old) = self.bws_recorded.replace(p) {
+                    self.discard(Garbage::BwsPattern(old));
                 }
             }
             EngineCommand::SetRunOptions(o) => {
@@ -677,6 +711,7 @@ impl<D: Device> EngineCore<D> {
         sample.tau_position = out.tau_position;
         sample.tau_force = out.tau_force;
         sample.tau_h = tau_h;
+        (sample.traj_t_s, sample.tau_ref) = std::mem::take(&mut self.replay_report);
         sample.cuff_force_n = reading.cuff_force_n;
         sample
     }
@@ -705,6 +740,7 @@ impl<D: Device> EngineCore<D> {
                 let (sp, tracked, tau_ref) = self.run_setpoint(joints);
                 input.setpoint = sp;
                 input.tau_ref = tau_ref;
+                self.replay_report.1 = tau_ref;
                 let out = self.run.step(&input);
                 (sp, tracked, out)
             }
@@ -796,6 +832,7 @@ impl<D: Device> EngineCore<D> {
                 let speed = self.run_options.speed;
                 let ramp = self.config.replay_ramp_s;
                 let t = self.replay_t_s;
+                self.replay_report.0 = Some(t);
                 let duration = trajectory.duration_s();
                 if self.ramp_down_from.is_none() && duration - t <= speed * ramp / 2.0 {
                     self.ramp_down_from = Some(self.tick);
@@ -923,11 +960,11 @@ impl<D: Device> EngineCore<D> {
                 Mode::Bws => self.bws_options.pattern,
                 _ => PassivePattern::Hold,
             };
-            let sp = faded(
-                pattern.setpoint(self.bws_t_s),
-                self.bws_t_s,
-                self.config.bws_fade_in_s,
-            );
+            let raw = match (pattern, self.bws_recorded.as_deref()) {
+                (PassivePattern::Recorded, Some(r)) => r.setpoint(self.bws_t_s),
+                _ => pattern.setpoint(self.bws_t_s),
+            };
+            let sp = faded(raw, self.bws_t_s, self.config.bws_fade_in_s);
             // No torque blend here: the same law runs in Idle and BWS, and it must see its
             // own output. Its inputs change smoothly instead (pattern fade-in, force ramp).
             let out = self.bws.step(&reading.state(), &sp, self.bws_force_n, h);

@@ -7,6 +7,7 @@ pub mod bench;
 pub mod clock;
 pub mod core;
 pub mod mode;
+pub mod recording;
 pub mod runtime;
 pub mod supervisor;
 pub mod timing;

@@ -96,7 +96,7 @@ where
     let thread = std::thread::Builder::new()
         .name("rehab-engine".into())
         .spawn(move || {
-            let realtime = become_realtime();
+            let realtime = clock.wants_realtime_priority() && become_realtime();
             let mut deadline = clock.now();
             let report = |core: &EngineCore<D>, timing: &TickTiming| EngineStatus {
                 tick: core.tick_count(),
