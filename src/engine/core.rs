@@ -221,6 +221,8 @@ pub struct EngineSample {
     /// Samples the queue could not take just before this one (a gap, never silent).
     pub dropped_before: u64,
     pub stop_latched: bool,
+    /// Drives whose command hit their torque limit this tick.
+    pub saturated: [bool; 3],
     pub q_set: [f64; 3],
     pub q: [f64; 3],
     pub qd: [f64; 3],
@@ -709,6 +711,7 @@ impl<D: Device> EngineCore<D> {
         sample.e = std::array::from_fn(|j| setpoint.q[j] - q[j]);
         sample.tau = applied;
         sample.tau_position = out.tau_position;
+        sample.saturated = out.saturated;
         sample.tau_force = out.tau_force;
         sample.tau_h = tau_h;
         (sample.traj_t_s, sample.tau_ref) = std::mem::take(&mut self.replay_report);

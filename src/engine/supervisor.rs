@@ -50,6 +50,42 @@ impl Default for SafetyLimits {
     }
 }
 
+impl SafetyLimits {
+    /// The stricter of two sets of limits, e.g. the device profile's and a patient's: the
+    /// narrower range, the lower speed, torque and force, the shorter tolerances.
+    pub fn narrowed_by(&self, other: &Self) -> Self {
+        let min3 =
+            |a: [f64; 3], b: [f64; 3]| -> [f64; 3] { std::array::from_fn(|j| a[j].min(b[j])) };
+        let max3 =
+            |a: [f64; 3], b: [f64; 3]| -> [f64; 3] { std::array::from_fn(|j| a[j].max(b[j])) };
+        Self {
+            joint_min_rad: max3(self.joint_min_rad, other.joint_min_rad),
+            joint_max_rad: min3(self.joint_max_rad, other.joint_max_rad),
+            joint_speed_max_rad_per_s: min3(
+                self.joint_speed_max_rad_per_s,
+                other.joint_speed_max_rad_per_s,
+            ),
+            torque_max_nm: min3(self.torque_max_nm, other.torque_max_nm),
+            interaction_force_max_n: self
+                .interaction_force_max_n
+                .min(other.interaction_force_max_n),
+            tracking_error_max_rad: self
+                .tracking_error_max_rad
+                .min(other.tracking_error_max_rad),
+            load_cell_full_scale_n: min3(self.load_cell_full_scale_n, other.load_cell_full_scale_n),
+            bws_support_force_max_n: self
+                .bws_support_force_max_n
+                .min(other.bws_support_force_max_n),
+            bws_travel_max_m: self.bws_travel_max_m.min(other.bws_travel_max_m),
+            bws_motor_torque_max_nm: self
+                .bws_motor_torque_max_nm
+                .min(other.bws_motor_torque_max_nm),
+            stale_ticks: self.stale_ticks.min(other.stale_ticks),
+            frozen_ticks: self.frozen_ticks.min(other.frozen_ticks),
+        }
+    }
+}
+
 /// Why a protective stop happened. Copy, no strings: it is built inside the tick.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case", tag = "kind")]
@@ -360,6 +396,22 @@ mod tests {
             first_stop,
             Some((limits.frozen_ticks, StopCause::LoadCellFrozen { cuff: 2 }))
         );
+    }
+
+    #[test]
+    fn patient_limits_narrow_the_device_profile() {
+        let device = SafetyLimits::default();
+        let patient = SafetyLimits {
+            joint_min_rad: [-0.5, -3.0, -0.2],
+            joint_max_rad: [2.0, 0.1, 0.2],
+            interaction_force_max_n: 25.0,
+            ..device
+        };
+        let l = device.narrowed_by(&patient);
+        assert_eq!(l.joint_min_rad, [-0.5, -2.0, -0.2]);
+        assert_eq!(l.joint_max_rad, [1.4, 0.1, 0.2]);
+        assert_eq!(l.interaction_force_max_n, 25.0);
+        assert_eq!(l, patient.narrowed_by(&device));
     }
 
     #[test]
