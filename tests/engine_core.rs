@@ -10,7 +10,7 @@ use rehab_console::device::sim::bws::{BwsSim, BwsSimConfig};
 use rehab_console::device::sim::device::{SimBwsDevice, SimLimb3Device};
 use rehab_console::device::sim::disturbance::DisturbanceSpec;
 use rehab_console::device::sim::limb3::{Limb3Sim, Limb3SimConfig};
-use rehab_console::device::{Actuation, Device, DeviceError, DeviceKind, Reading};
+use rehab_console::device::{Actuation, Device, DeviceError, DeviceHealth, DeviceKind, Reading};
 use rehab_console::engine::core::{
     BwsOptions, EngineCommand, EngineConfig, EngineCore, EngineEvent, EngineQueues, EngineSample,
     ModeTag, RunOptions, SAMPLE_QUEUE,
@@ -27,6 +27,7 @@ struct Faulty {
     nan_from: Option<u64>,
     frozen_from: Option<u64>,
     unplugged_from: Option<u64>,
+    fault_from: Option<u64>,
     frozen: Option<Reading>,
 }
 
@@ -38,6 +39,7 @@ impl Faulty {
             nan_from: None,
             frozen_from: None,
             unplugged_from: None,
+            fault_from: None,
             frozen: None,
         }
     }
@@ -66,6 +68,12 @@ impl Device for Faulty {
     }
     fn write(&mut self, a: &Actuation, dt: f64) -> Result<(), DeviceError> {
         self.inner.write(a, dt)
+    }
+    fn health(&self) -> DeviceHealth {
+        // An over-temperature flag from the board, from a given read on.
+        DeviceHealth {
+            fault_flags: u32::from(self.fault_from.is_some_and(|t| self.reads > t)) * 0x4,
+        }
     }
 }
 
@@ -669,4 +677,24 @@ fn bws_follows_a_recorded_pattern_and_a_share_of_body_weight() {
     assert!(worst < 1e-4, "{worst}");
     let mean = last_second.iter().map(|s| s.support_force).sum::<f64>() / 1000.0;
     assert!((mean - 206.0).abs() < 5.0, "{mean}");
+}
+
+#[test]
+fn a_board_fault_flag_stops_on_the_tick_it_is_raised_and_zero_offsets_come_from_the_profile() {
+    let mut device = Faulty::new(limb(vec![], [0.3, -0.2, 0.1], None));
+    device.fault_from = Some(400);
+    let config = EngineConfig {
+        zero_offsets_rad: [0.3, -0.2, 0.1],
+        ..Default::default()
+    };
+    let mut rig = Rig::new(device, config);
+    rig.run(600, true);
+    // health() is asked after read 401 has been taken, i.e. on tick 400.
+    assert_eq!(rig.stop_event(), Some((400, StopCause::DeviceFault)));
+    // The profile's offsets apply from the first tick: the limb reads zero where it starts.
+    assert!(
+        rig.sample_at(0).q.iter().all(|v| v.abs() < 1e-4),
+        "{:?}",
+        rig.sample_at(0).q
+    );
 }

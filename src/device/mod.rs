@@ -50,6 +50,22 @@ pub trait Device: Send {
     fn read(&mut self) -> Result<Reading, DeviceError>;
     /// Applies `actuation` for the next `dt` seconds (a simulator integrates over them).
     fn write(&mut self, actuation: &Actuation, dt: f64) -> Result<(), DeviceError>;
+    /// The device's own view of its health (board status flags, drive faults).
+    fn health(&self) -> DeviceHealth {
+        DeviceHealth::default()
+    }
+}
+
+/// Fault flags a device reports; zero is healthy.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct DeviceHealth {
+    pub fault_flags: u32,
+}
+
+impl DeviceHealth {
+    pub fn is_ok(&self) -> bool {
+        self.fault_flags == 0
+    }
 }
 
 /// One reading of the limb robot's sensors.

@@ -46,6 +46,8 @@ pub struct EngineConfig {
     pub watchdog_s: f64,
     /// Speed of the smooth approach from the current pose to a trajectory's start.
     pub approach_speed_rad_per_s: f64,
+    /// Encoder zero offsets from the device profile (the last calibration).
+    pub zero_offsets_rad: [f64; 3],
     /// A replay's clock runs up to speed over this time.
     pub replay_ramp_s: f64,
     /// A BWS pattern fades in over this time (eq. 20 starts moving at 50 mm/s).
@@ -72,6 +74,7 @@ impl Default for EngineConfig {
             ramp_s: 0.2,
             watchdog_s: 0.5,
             approach_speed_rad_per_s: 0.3,
+            zero_offsets_rad: [0.0; 3],
             replay_ramp_s: 0.5,
             bws_fade_in_s: 2.0,
             jog_speed_max_rad_per_s: 0.5,
@@ -372,7 +375,7 @@ impl<D: Device> EngineCore<D> {
             reference: None,
             reference_hint: 0,
             speed: FilteredDerivative::new(VELOCITY_CUTOFF_HZ),
-            offsets_rad: [0.0; 3],
+            offsets_rad: config.zero_offsets_rad,
             hold_rad: [0.0; 3],
             jog_rad_per_s: [0.0; 3],
             last_q: [0.0; 3],
@@ -641,8 +644,8 @@ impl<D: Device> EngineCore<D> {
             ..Default::default()
         };
         let reading = match self.device.read() {
-            Ok(Reading::Limb3(r)) => r,
-            Ok(Reading::Bws(_)) | Err(_) => {
+            Ok(Reading::Limb3(r)) if self.device.health().is_ok() => r,
+            _ => {
                 self.stop(StopCause::DeviceFault);
                 return self.finish_off(sample);
             }
@@ -950,7 +953,7 @@ impl<D: Device> EngineCore<D> {
         };
         for _ in 0..n {
             let reading = match self.device.read() {
-                Ok(Reading::Bws(r)) => r,
+                Ok(Reading::Bws(r)) if self.device.health().is_ok() => r,
                 _ => {
                     self.stop(StopCause::DeviceFault);
                     return self.finish_off(sample);
