@@ -698,3 +698,41 @@ fn a_board_fault_flag_stops_on_the_tick_it_is_raised_and_zero_offsets_come_from_
         rig.sample_at(0).q
     );
 }
+
+#[test]
+fn a_bws_stop_holds_the_patient_where_it_happened() {
+    let sim = BwsSim::new(BwsSimConfig::default(), BwsState::default());
+    let mut config = EngineConfig::default();
+    // A travel limit the healthy-gait pattern (6 mm) crosses once it has faded in.
+    config.limits.bws_travel_max_m = 0.004;
+    let mut rig = Rig::new(SimBwsDevice::new(sim), config);
+    rig.send(EngineCommand::SetBwsOptions(BwsOptions {
+        support_force_n: 200.0,
+        pattern: PassivePattern::HealthyGait,
+        ..Default::default()
+    }));
+    rig.request(Request::StartBws);
+    rig.run(6000, true);
+    let (tick, cause) = rig.stop_event().unwrap();
+    assert!(matches!(cause, StopCause::BwsTravel { .. }), "{cause:?}");
+    let at_stop = rig.sample_at(tick).x;
+    // The simulated load stays what it was when the unit stopped.
+    let before: Vec<f64> = rig
+        .samples
+        .iter()
+        .filter(|s| s.tick + 200 > tick && s.tick <= tick)
+        .map(|s| s.support_force)
+        .collect();
+    let force_at_stop = before.iter().sum::<f64>() / before.len() as f64;
+    let later: Vec<&EngineSample> = rig.samples.iter().filter(|s| s.tick > tick + 500).collect();
+    assert!(!later.is_empty());
+    // Held: the chair stays near where it was, and the patient's weight stays on the rope.
+    for s in later {
+        assert!((s.x - at_stop).abs() < 0.002, "x {} vs {at_stop}", s.x);
+        assert!(
+            (s.support_force - force_at_stop).abs() < 20.0,
+            "{} vs {force_at_stop}",
+            s.support_force
+        );
+    }
+}

@@ -327,6 +327,8 @@ pub struct EngineCore<D: Device> {
     bws_force_n: f64,
     bws_force_ramp: ForceRamp,
     bws_recorded: Option<Box<RecordedPattern>>,
+    /// Motor angle the BWS safe state holds, taken on the first tick of a stop.
+    bws_hold_phi: Option<f64>,
     last_bws_phi: f64,
     bws_t_s: f64,
     last_bws_torque: f64,
@@ -392,6 +394,7 @@ impl<D: Device> EngineCore<D> {
             bws_force_n: 0.0,
             bws_force_ramp: ForceRamp::default(),
             bws_recorded: None,
+            bws_hold_phi: None,
             last_bws_phi: 0.0,
             bws_t_s: 0.0,
             last_bws_torque: 0.0,
@@ -567,7 +570,12 @@ impl<D: Device> EngineCore<D> {
                 self.blend_ticks_left = 0;
                 self.emit(EngineEvent::ProtectiveStop { tick, cause });
             }
-            Mode::Idle if matches!(from, Mode::ProtectiveStop { .. }) => self.supervisor.reset(),
+            Mode::Idle if matches!(from, Mode::ProtectiveStop { .. }) => {
+                self.supervisor.reset();
+                self.bws_hold_phi = None;
+                // The law starts again from where the motor is.
+                self.bws.reset(self.last_bws_phi);
+            }
             Mode::Bws if !matches!(from, Mode::Paused { .. }) => {
                 // Keep the running law (its phi_d is where the motor is); only a change of
                 // controller starts a new one, from the measured angle.
@@ -927,6 +935,32 @@ impl<D: Device> EngineCore<D> {
         }
     }
 
+    /// The BWS unit's safe state: the motor holds the angle where the stop happened (the
+    /// patient stays supported: PD on the motor angle with the Table 2 gains, plus the torque
+    /// that holds the measured rope force); motor off only when the sensors cannot be trusted.
+    fn bws_safe_state(
+        &mut self,
+        cause: StopCause,
+        reading: &crate::device::BwsSensors,
+    ) -> Actuation {
+        if matches!(
+            cause,
+            StopCause::SensorNotFinite | StopCause::SensorStale | StopCause::DeviceFault
+        ) {
+            return Actuation::Off;
+        }
+        let hold = *self.bws_hold_phi.get_or_insert(reading.phi_rad);
+        let g = &self.config.bws_gains;
+        let c = self.config.bws_model.screw_ratio();
+        let motor_torque_nm = g.k_a
+            * (g.lambda_a * (hold - reading.phi_rad) - reading.phi_rad_per_s)
+            - 2.0 * c * reading.support_force_n;
+        Actuation::BwsTorque {
+            motor_torque_nm,
+            support_force_n: self.bws_force_n,
+        }
+    }
+
     fn finish_off(&mut self, mut sample: EngineSample) -> EngineSample {
         let _ = self.device.write(&Actuation::Off, self.dt);
         self.last_torque = [0.0; 3];
@@ -981,7 +1015,7 @@ impl<D: Device> EngineCore<D> {
                 }
             }
             let actuation = match self.mode {
-                Mode::ProtectiveStop { .. } => Actuation::Off,
+                Mode::ProtectiveStop { cause, .. } => self.bws_safe_state(cause, &reading),
                 _ => Actuation::BwsTorque {
                     motor_torque_nm: m_z,
                     support_force_n: self.bws_force_n,
