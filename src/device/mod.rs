@@ -2,6 +2,7 @@
 //! produces the readings real hardware would give (quantised encoders, noisy saturating load
 //! cells, saturating drives). The engine drives any [`Device`] without knowing which.
 
+pub mod protocol;
 pub mod sim;
 
 use serde::{Deserialize, Serialize};
