@@ -266,7 +266,15 @@ fn frozen_load_cells_and_a_pulled_cable_are_caught() {
     device.unplugged_from = Some(250);
     let mut rig = Rig::new(device, EngineConfig::default());
     rig.run(300, true);
-    assert_eq!(rig.stop_event(), Some((250, StopCause::DeviceFault)));
+    assert_eq!(
+        rig.stop_event(),
+        Some((
+            250,
+            StopCause::Device {
+                error: DeviceError::LinkLost
+            }
+        ))
+    );
     assert_eq!(rig.sample_at(250).tau, [0.0; 3]);
 }
 

@@ -135,8 +135,10 @@ impl Default for PdGravityGains {
         Self {
             // The position-gain trial of `rehab-console experiments`: ISE falls with K_q until
             // PFFC with 500 g loses stability near 1200 Nm/rad; half of that (gain margin 2).
-            kp: [600.0, 240.0, 40.0],
-            kd: [2.0, 0.66, 0.08],
+            // The ankle gets half the trial's scaling: over the serial link (1-2 ms more
+            // delay) the foot's loop rang at 55 Hz with 40 Nm/rad (tests/hardware_emulated.rs).
+            kp: [600.0, 240.0, 20.0],
+            kd: [2.0, 0.66, 0.06],
         }
     }
 }
@@ -156,7 +158,7 @@ impl Default for PidGains {
         Self {
             kp: PdGravityGains::default().kp,
             // Integral time 1 s: K_i = K_p / (1 s).
-            ki: [600.0, 240.0, 40.0],
+            ki: [600.0, 240.0, 20.0],
             kd: PdGravityGains::default().kd,
         }
     }

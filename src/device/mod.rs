@@ -2,7 +2,9 @@
 //! produces the readings real hardware would give (quantised encoders, noisy saturating load
 //! cells, saturating drives). The engine drives any [`Device`] without knowing which.
 
+pub mod emulator;
 pub mod protocol;
+pub mod serial;
 pub mod sim;
 
 use serde::{Deserialize, Serialize};
@@ -36,8 +38,18 @@ pub enum Actuation {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, thiserror::Error)]
 #[serde(rename_all = "snake_case", tag = "kind")]
 pub enum DeviceError {
-    #[error("the link to the device is lost")]
+    #[error("the link to the device is lost (cable pulled or port closed)")]
     LinkLost,
+    #[error("the device sent nothing for {ticks} ticks")]
+    Silent { ticks: u32 },
+    #[error("a frame from the device failed its CRC")]
+    CorruptFrame,
+    #[error("frames from the device were lost (expected {expected}, got {got})")]
+    LostFrames { expected: u16, got: u16 },
+    #[error("a frame from the device arrived out of order (expected {expected}, got {got})")]
+    OutOfOrder { expected: u16, got: u16 },
+    #[error("the device restarted")]
+    DeviceRestarted,
     #[error("the device reported fault flags {flags:#x}")]
     Fault { flags: u32 },
     #[error("this actuation does not fit this device")]
@@ -55,6 +67,8 @@ pub trait Device: Send {
     fn health(&self) -> DeviceHealth {
         DeviceHealth::default()
     }
+    /// Clears a latched link fault after the therapist's explicit reset.
+    fn reset(&mut self) {}
 }
 
 /// Fault flags a device reports; zero is healthy.

@@ -318,6 +318,10 @@ pub struct EngineCore<D: Device> {
     hold_rad: [f64; 3],
     jog_rad_per_s: [f64; 3],
     last_q: [f64; 3],
+    /// Take the next reading as the new hold pose and speed origin (after a reset).
+    resync_pose: bool,
+    /// Device time of the reading the speed estimate last used.
+    last_reading_time_s: f64,
     last_torque: [f64; 3],
     blend_from: [f64; 3],
     blend_ticks_left: u32,
@@ -381,6 +385,8 @@ impl<D: Device> EngineCore<D> {
             hold_rad: [0.0; 3],
             jog_rad_per_s: [0.0; 3],
             last_q: [0.0; 3],
+            resync_pose: false,
+            last_reading_time_s: 0.0,
             last_torque: [0.0; 3],
             blend_from: [0.0; 3],
             blend_ticks_left: 0,
@@ -572,6 +578,11 @@ impl<D: Device> EngineCore<D> {
             }
             Mode::Idle if matches!(from, Mode::ProtectiveStop { .. }) => {
                 self.supervisor.reset();
+                // The limb may have moved while stopped: hold and estimate from the next
+                // reading, not from the last one before the stop.
+                self.resync_pose = true;
+                // The explicit reset is also what reconnects a failed link.
+                self.device.reset();
                 self.bws_hold_phi = None;
                 // The law starts again from where the motor is.
                 self.bws.reset(self.last_bws_phi);
@@ -653,8 +664,15 @@ impl<D: Device> EngineCore<D> {
         };
         let reading = match self.device.read() {
             Ok(Reading::Limb3(r)) if self.device.health().is_ok() => r,
+            Err(error) => {
+                self.stop(StopCause::Device { error });
+                // The explicit reset that reconnects a failed link must still get through.
+                self.drain_commands();
+                return self.finish_off(sample);
+            }
             _ => {
                 self.stop(StopCause::DeviceFault);
+                self.drain_commands();
                 return self.finish_off(sample);
             }
         };
@@ -665,13 +683,22 @@ impl<D: Device> EngineCore<D> {
         for j in 0..3 {
             q[j] = reading.angle_rad[j] - self.offsets_rad[j];
         }
-        let qd = if self.tick == 0 {
+        let qd = if self.tick == 0 || std::mem::take(&mut self.resync_pose) {
             // Hold wherever the limb is found, and estimate speed from here on.
             self.hold_rad = q;
             self.speed.reset(q, [0.0; 3]);
+            self.last_reading_time_s = reading.time_s;
             [0.0; 3]
         } else {
-            self.speed.update(q, self.dt)
+            // Differentiate over the device's own clock: a board whose frame arrives a tick
+            // late, then two at once, must not read as a speed spike.
+            let since = reading.time_s - self.last_reading_time_s;
+            if since > 0.0 {
+                self.last_reading_time_s = reading.time_s;
+                self.speed.update(q, since)
+            } else {
+                self.speed.value()
+            }
         };
         self.last_q = q;
         self.drain_commands();
@@ -914,6 +941,7 @@ impl<D: Device> EngineCore<D> {
             StopCause::SensorNotFinite
                 | StopCause::SensorStale
                 | StopCause::DeviceFault
+                | StopCause::Device { .. }
                 | StopCause::LoadCellFrozen { .. }
         );
         if sensors_bad {
@@ -945,7 +973,10 @@ impl<D: Device> EngineCore<D> {
     ) -> Actuation {
         if matches!(
             cause,
-            StopCause::SensorNotFinite | StopCause::SensorStale | StopCause::DeviceFault
+            StopCause::SensorNotFinite
+                | StopCause::SensorStale
+                | StopCause::DeviceFault
+                | StopCause::Device { .. }
         ) {
             return Actuation::Off;
         }
@@ -988,6 +1019,10 @@ impl<D: Device> EngineCore<D> {
         for _ in 0..n {
             let reading = match self.device.read() {
                 Ok(Reading::Bws(r)) if self.device.health().is_ok() => r,
+                Err(error) => {
+                    self.stop(StopCause::Device { error });
+                    return self.finish_off(sample);
+                }
                 _ => {
                     self.stop(StopCause::DeviceFault);
                     return self.finish_off(sample);

@@ -134,7 +134,7 @@ where
 /// Moves the calling thread to SCHED_FIFO at the top priority. The loop sleeps most of each
 /// period, and the kernel's real-time throttling keeps 5 % of every second for the rest.
 #[cfg(target_os = "linux")]
-fn become_realtime() -> bool {
+pub fn become_realtime() -> bool {
     use thread_priority::unix::{
         set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy,
         ThreadSchedulePolicy,
@@ -148,6 +148,6 @@ fn become_realtime() -> bool {
 }
 
 #[cfg(not(target_os = "linux"))]
-fn become_realtime() -> bool {
+pub fn become_realtime() -> bool {
     false
 }

@@ -91,19 +91,49 @@ impl SafetyLimits {
 #[serde(rename_all = "snake_case", tag = "kind")]
 pub enum StopCause {
     EStop,
-    JointLimit { joint: usize, angle_rad: f64 },
-    SpeedLimit { joint: usize, speed_rad_per_s: f64 },
-    TorqueLimit { joint: usize, torque_nm: f64 },
-    InteractionForce { cuff: usize, force_n: f64 },
-    TrackingError { joint: usize, error_rad: f64 },
+    JointLimit {
+        joint: usize,
+        angle_rad: f64,
+    },
+    SpeedLimit {
+        joint: usize,
+        speed_rad_per_s: f64,
+    },
+    TorqueLimit {
+        joint: usize,
+        torque_nm: f64,
+    },
+    InteractionForce {
+        cuff: usize,
+        force_n: f64,
+    },
+    TrackingError {
+        joint: usize,
+        error_rad: f64,
+    },
     SensorNotFinite,
     SensorStale,
-    LoadCellFrozen { cuff: usize },
-    LoadCellOutOfRange { cuff: usize, force_n: f64 },
+    LoadCellFrozen {
+        cuff: usize,
+    },
+    LoadCellOutOfRange {
+        cuff: usize,
+        force_n: f64,
+    },
     DeviceFault,
-    BwsSupportForce { force_n: f64 },
-    BwsTravel { x_m: f64 },
-    BwsMotorTorque { torque_nm: f64 },
+    /// The device or its link failed; the error says how.
+    Device {
+        error: crate::device::DeviceError,
+    },
+    BwsSupportForce {
+        force_n: f64,
+    },
+    BwsTravel {
+        x_m: f64,
+    },
+    BwsMotorTorque {
+        torque_nm: f64,
+    },
 }
 
 impl StopCause {
@@ -121,6 +151,7 @@ impl StopCause {
             Self::LoadCellFrozen { .. } => "a load cell stopped changing (frozen)",
             Self::LoadCellOutOfRange { .. } => "a load cell read at or beyond full scale",
             Self::DeviceFault => "the device reported a fault",
+            Self::Device { .. } => "the link to the device failed",
             Self::BwsSupportForce { .. } => "the support force exceeded its limit",
             Self::BwsTravel { .. } => "the harness travelled beyond its limit",
             Self::BwsMotorTorque { .. } => "the support motor was asked for too much torque",

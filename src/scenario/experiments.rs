@@ -16,6 +16,8 @@ use crate::device::sim::disturbance::DisturbanceSpec;
 
 /// Length of every limb run: three gait cycles of the default trajectory.
 pub const LIMB3_RUN_S: f64 = 12.0;
+/// Torque error (Nm) above which a loaded run counts as broken in the gain trial.
+const BROKEN_TORQUE_ERROR_NM: f64 = 0.5;
 /// Length of every BWS run.
 pub const BWS_RUN_S: f64 = 3.0;
 
@@ -241,7 +243,7 @@ fn position_gain_trial(out: &mut String) -> Result<(), ScenarioError> {
     let _ = writeln!(out, "|---|---|---|---|");
     let base = PdGravityGains::default();
     let mut unstable_at = None;
-    for scale in [0.25, 0.5, 1.0, 1.5, 2.0] {
+    for scale in [0.25, 0.5, 1.0, 1.5, 2.0, 3.0] {
         let pdg = PdGravityGains {
             kp: base.kp.map(|k| k * scale),
             ..base
@@ -259,9 +261,11 @@ fn position_gain_trial(out: &mut String) -> Result<(), ScenarioError> {
         let (reference_run, reference) = record_reference(&limb3_run(c, "none", None)?)?;
         let loaded = run_limb3(&limb3_run(c, "500g", Some(&reference))?, |_| {})?;
         let te = hip_torque_error(&loaded);
-        if unstable_at.is_none()
-            && loaded.metrics.ise_rad2_s[0] > 3.0 * reference_run.metrics.ise_rad2_s[0]
-        {
+        // Breaking down: the loaded run's ISE triples, or its torque rings away from the
+        // reference (the low gains stay near 0.15 Nm).
+        let broken = loaded.metrics.ise_rad2_s[0] > 3.0 * reference_run.metrics.ise_rad2_s[0]
+            || te > BROKEN_TORQUE_ERROR_NM;
+        if unstable_at.is_none() && broken {
             unstable_at = Some(pdg.kp[0]);
         }
         let _ = writeln!(
@@ -270,7 +274,14 @@ fn position_gain_trial(out: &mut String) -> Result<(), ScenarioError> {
             pdg.kp[0], unloaded.metrics.ise_rad2_s[0], loaded.metrics.ise_rad2_s[0], te
         );
     }
-    let _ = writeln!(out, "\nUnlike the prototype's, the model's ISE keeps falling with the gain until the loaded loop breaks down (at {} Nm/rad PFFC with 500 g oscillates: the load cell feeds the mass's inertia back one tick late), so the ISE alone cannot pick the gain; the default, {:.0} Nm/rad, keeps a gain margin of 2 to that point.\n", unstable_at.map_or("none of these".to_string(), |k| format!("{k:.0}")), base.kp[0]);
+    let verdict = match unstable_at {
+        Some(k) => format!("from {k:.0} Nm/rad the loaded PFFC loop rings (torque error above {BROKEN_TORQUE_ERROR_NM} Nm or ISE tripled: the load cell feeds the mass's inertia back a tick late), so the ISE alone cannot pick the gain; the default, {:.0} Nm/rad, keeps a gain margin of {:.1} to that point", base.kp[0], k / base.kp[0]),
+        None => format!("no swept gain breaks the loaded loop, and the default, {:.0} Nm/rad, is a choice of margin, not of ISE", base.kp[0]),
+    };
+    let _ = writeln!(
+        out,
+        "\nUnlike the prototype's, the model's ISE keeps falling with the gain; {verdict}.\n"
+    );
     Ok(())
 }
 

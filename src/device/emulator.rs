@@ -1,0 +1,205 @@
+//! A board emulator: speaks the board protocol on a serial port (a pseudo-terminal in tests)
+//! and runs the simulated limb behind it, so the whole hardware path is tested without
+//! hardware. Faults are injected on command.
+
+use std::io::{Read, Write};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use super::protocol::{encode, Decoder, Limb3SensorFrame, Message, MAX_FRAME};
+use super::serial::{Limb3Calibration, STATUS_RESTARTED};
+use super::sim::limb3::Limb3Sim;
+use crate::engine::clock::{Clock, RealClock};
+
+/// Faults the emulated board can be told to commit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum BoardFault {
+    /// Skip sending this many sensor frames (their sequence numbers are lost).
+    DropFrames(u32),
+    /// Send the next frame with a broken CRC.
+    CorruptNext,
+    /// Send the next two frames in swapped order.
+    SwapNextTwo,
+    /// Stop sending, but keep the port open.
+    GoSilent,
+    /// Close the port, as a pulled cable does.
+    Disconnect,
+    /// Restart: sequence numbers start again from 0 with the restart flag set.
+    Restart,
+}
+
+/// Status bit 0: drives enabled; bit 1: board watchdog expired.
+const STATUS_DRIVES_ON: u16 = 1;
+const STATUS_WATCHDOG: u16 = 1 << 1;
+
+pub struct EmulatorHandle {
+    faults: rtrb::Producer<BoardFault>,
+    running: Arc<AtomicBool>,
+    frames_sent: Arc<AtomicU64>,
+    thread: Option<JoinHandle<Limb3Sim>>,
+}
+
+impl EmulatorHandle {
+    /// Queues a fault; it takes effect on the board's next sample.
+    pub fn inject(&mut self, fault: BoardFault) -> bool {
+        self.faults.push(fault).is_ok()
+    }
+
+    pub fn frames_sent(&self) -> u64 {
+        self.frames_sent.load(Ordering::Acquire)
+    }
+
+    /// Stops the board and returns its plant.
+    pub fn stop(mut self) -> Option<Limb3Sim> {
+        self.running.store(false, Ordering::Release);
+        self.thread.take().and_then(|t| t.join().ok())
+    }
+}
+
+impl Drop for EmulatorHandle {
+    fn drop(&mut self) {
+        self.running.store(false, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Runs the board on `port` at `period` (1 ms by default) until stopped.
+pub fn spawn(
+    mut port: Box<dyn serialport::SerialPort>,
+    mut sim: Limb3Sim,
+    calibration: Limb3Calibration,
+    period: Duration,
+) -> std::io::Result<EmulatorHandle> {
+    let (faults, mut fault_rx) = rtrb::RingBuffer::new(16);
+    let running = Arc::new(AtomicBool::new(true));
+    let frames_sent = Arc::new(AtomicU64::new(0));
+    let (flag, sent) = (Arc::clone(&running), Arc::clone(&frames_sent));
+    let _ = port.set_timeout(Duration::from_millis(0));
+    let thread = std::thread::Builder::new()
+        .name("board-emulator".into())
+        .spawn(move || {
+            // A board's sample clock does not wait for the scheduler: real-time priority
+            // where allowed, and the engine's sleep-then-spin wait.
+            let _ = crate::engine::runtime::become_realtime();
+            let mut clock = RealClock::with_spin(Duration::from_micros(200));
+            let dt = period.as_secs_f64();
+            let mut decoder = Decoder::new();
+            let mut rx = [0u8; 512];
+            let mut torque = [0.0; 3];
+            let mut enabled = false;
+            let mut watchdog = Duration::from_millis(50);
+            let mut last_command = Instant::now();
+            let mut sequence: u16 = 0;
+            let mut flags = STATUS_RESTARTED;
+            let (mut drop_left, mut corrupt_next, mut swap_pending, mut silent) =
+                (0u32, false, false, false);
+            let mut held: Option<([u8; MAX_FRAME], usize)> = None;
+            let mut deadline = clock.now();
+            while flag.load(Ordering::Acquire) {
+                deadline += period;
+                clock.wait_until(deadline);
+                // Commands in.
+                if let Ok(n) = port.read(&mut rx) {
+                    decoder.feed(&rx[..n], |f| match f.map(|f| f.message) {
+                        Ok(Message::Limb3Torque { torque_mnm, enable }) => {
+                            torque = torque_mnm.map(|t| f64::from(t) / 1000.0);
+                            enabled = enable;
+                            last_command = Instant::now();
+                        }
+                        Ok(Message::Config { watchdog_ms, .. }) => {
+                            watchdog = Duration::from_millis(u64::from(watchdog_ms));
+                            flags &= !STATUS_RESTARTED;
+                            last_command = Instant::now();
+                        }
+                        _ => {}
+                    });
+                }
+                while let Ok(fault) = fault_rx.pop() {
+                    match fault {
+                        BoardFault::DropFrames(n) => drop_left += n,
+                        BoardFault::CorruptNext => corrupt_next = true,
+                        BoardFault::SwapNextTwo => swap_pending = true,
+                        BoardFault::GoSilent => silent = true,
+                        BoardFault::Disconnect => return sim,
+                        BoardFault::Restart => {
+                            sequence = 0;
+                            flags |= STATUS_RESTARTED;
+                            torque = [0.0; 3];
+                            enabled = false;
+                        }
+                    }
+                }
+                // The plant, with the board's own watchdog.
+                let expired = last_command.elapsed() > watchdog;
+                flags = (flags & !(STATUS_WATCHDOG | STATUS_DRIVES_ON))
+                    | if expired { STATUS_WATCHDOG } else { 0 }
+                    | if enabled && !expired {
+                        STATUS_DRIVES_ON
+                    } else {
+                        0
+                    };
+                let applied = if enabled && !expired {
+                    torque
+                } else {
+                    [0.0; 3]
+                };
+                sim.step(applied, dt);
+                // Sensors out.
+                let s = sim.sense();
+                let (encoder_counts, load_cell_raw) =
+                    calibration.to_counts(&s.angle_rad, &s.cuff_force_n);
+                let frame = Limb3SensorFrame {
+                    // The board stamps frames with its sample clock, which is the plant's.
+                    board_time_us: (sim.time_s() * 1e6).round() as u64 as u32,
+                    encoder_counts,
+                    load_cell_raw,
+                    // A 1 A per N m drive constant, for the current channel.
+                    motor_current_ma: applied
+                        .map(|t| (t * 1000.0).round().clamp(-32768.0, 32767.0) as i16),
+                    status_flags: flags,
+                };
+                let mut bytes = [0u8; MAX_FRAME];
+                let len = encode(sequence, &Message::Limb3Sensors(frame), &mut bytes);
+                sequence = sequence.wrapping_add(1);
+                if silent {
+                    continue;
+                }
+                if drop_left > 0 {
+                    drop_left -= 1;
+                    continue;
+                }
+                if corrupt_next {
+                    bytes[len - 1] ^= 0xFF;
+                    corrupt_next = false;
+                }
+                if swap_pending {
+                    if let Some((first, first_len)) = held.take() {
+                        swap_pending = false;
+                        let _ = port.write_all(&bytes[..len]);
+                        let _ = port.write_all(&first[..first_len]);
+                        sent.fetch_add(2, Ordering::AcqRel);
+                    } else {
+                        held = Some((bytes, len));
+                    }
+                    continue;
+                }
+                if port.write_all(&bytes[..len]).is_err() {
+                    return sim;
+                }
+                sent.fetch_add(1, Ordering::AcqRel);
+            }
+            sim
+        })?;
+    Ok(EmulatorHandle {
+        faults,
+        running,
+        frames_sent,
+        thread: Some(thread),
+    })
+}

@@ -1,0 +1,390 @@
+//! The hardware path end to end: the engine drives `SerialLimb3Device` over a pseudo-terminal
+//! to the board emulator, which runs the simulated limb. Every link fault is injected and the
+//! safe state must follow within two ticks of the board committing it (silence within the
+//! link's tolerance plus one, see `tolerant_link`);
+//! Training and Run over the wire must match the simulated device.
+//!
+//! Real time, so the tests in this file take turns (a mutex) and keep bounds loose where the
+//! machine's scheduling shows.
+
+// Tests may panic: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::sync::Mutex;
+use std::time::Duration;
+
+use rehab_console::control::trajectory::Limb3Trajectory;
+use rehab_console::device::emulator::{self, BoardFault, EmulatorHandle};
+use rehab_console::device::serial::{Limb3Calibration, SerialConfig, SerialLimb3Device};
+use rehab_console::device::sim::device::SimLimb3Device;
+use rehab_console::device::sim::disturbance::DisturbanceSpec;
+use rehab_console::device::sim::limb3::{Limb3Sim, Limb3SimConfig};
+use rehab_console::device::{Device, DeviceError};
+use rehab_console::engine::clock::{Clock, RealClock};
+use rehab_console::engine::core::{
+    EngineCommand, EngineConfig, EngineCore, EngineEvent, EngineQueues, EngineSample, ModeTag,
+};
+use rehab_console::engine::mode::{JointMask, Mode, Request};
+use rehab_console::engine::recording::trained_trajectory;
+use rehab_console::engine::supervisor::StopCause;
+use serialport::{SerialPort, TTYPort};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// A fault, the stop cause it must produce, and within how many ticks.
+type FaultCase = (BoardFault, fn(&StopCause) -> bool, u64);
+
+fn board_with(sim: Limb3Sim, config: SerialConfig) -> (SerialLimb3Device, EmulatorHandle) {
+    let (master, mut slave) = TTYPort::pair().unwrap();
+    slave.set_timeout(Duration::from_millis(1)).unwrap();
+    let emu = emulator::spawn(
+        Box::new(master),
+        sim,
+        Limb3Calibration::default(),
+        Duration::from_millis(1),
+    )
+    .unwrap();
+    let mut device = SerialLimb3Device::with_port(config, Box::new(slave)).unwrap();
+    assert!(
+        device.wait_until_ready(Duration::from_secs(2)),
+        "the emulated board never spoke"
+    );
+    (device, emu)
+}
+
+/// This VM pauses all threads for a few milliseconds now and then (`bench engine` sees 3-4
+/// ms outliers), which the default 3-tick silence limit turns into a stop every few seconds.
+/// The link here tolerates 10 ticks; every other fault is found by what arrives, not by
+/// waiting, and keeps its two-tick bound.
+fn tolerant_link() -> (SerialConfig, EngineConfig) {
+    let mut link = SerialConfig::new("pty");
+    link.silent_after_ticks = 10;
+    let mut engine = EngineConfig::default();
+    engine.limits.stale_ticks = 11;
+    (link, engine)
+}
+
+fn sim_at(
+    q0: [f64; 3],
+    disturbances: Vec<DisturbanceSpec>,
+    target: Option<&Limb3Trajectory>,
+) -> Limb3Sim {
+    Limb3Sim::new(
+        Limb3SimConfig {
+            disturbances,
+            ..Default::default()
+        },
+        target,
+        q0,
+        [0.0; 3],
+    )
+    .unwrap()
+}
+
+/// Ticks the engine at 1 kHz in this thread; `before_tick(k, queues)` may send commands.
+fn run<D: Device>(
+    core: &mut EngineCore<D>,
+    q: &mut EngineQueues,
+    ticks: u64,
+    mut before_tick: impl FnMut(u64, &mut EngineQueues),
+    samples: &mut Vec<EngineSample>,
+    events: &mut Vec<EngineEvent>,
+) {
+    // This thread is the engine thread here: the same priority and the same schedule as
+    // the runtime's (a late tick starts afresh instead of bursting to catch up).
+    let _ = rehab_console::engine::runtime::become_realtime();
+    let mut clock = RealClock::new();
+    let period = Duration::from_millis(1);
+    let start = core.tick_count();
+    let mut deadline = clock.now();
+    for k in start..start + ticks {
+        deadline += period;
+        let woke = clock.wait_until(deadline);
+        if woke > deadline + period {
+            deadline = woke;
+        }
+        if k % 100 == 0 {
+            let _ = q.commands.push(EngineCommand::Heartbeat);
+        }
+        before_tick(k, q);
+        core.tick();
+        while let Ok(s) = q.samples.pop() {
+            samples.push(s);
+        }
+        while let Ok(e) = q.events.pop() {
+            events.push(e);
+        }
+    }
+}
+
+fn first_stop(events: &[EngineEvent]) -> Option<(u64, StopCause)> {
+    events.iter().find_map(|e| match e {
+        EngineEvent::ProtectiveStop { tick, cause } => Some((*tick, *cause)),
+        _ => None,
+    })
+}
+
+#[test]
+fn every_link_fault_reaches_the_safe_state_within_two_ticks() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cases: [FaultCase; 6] = [
+        (
+            BoardFault::CorruptNext,
+            |c| {
+                matches!(
+                    c,
+                    StopCause::Device {
+                        error: DeviceError::CorruptFrame
+                    }
+                )
+            },
+            2,
+        ),
+        (
+            BoardFault::DropFrames(1),
+            |c| {
+                matches!(
+                    c,
+                    StopCause::Device {
+                        error: DeviceError::LostFrames { .. }
+                    }
+                )
+            },
+            // The loss shows when the frame after the missing one arrives.
+            2 + 1,
+        ),
+        (
+            BoardFault::SwapNextTwo,
+            |c| {
+                matches!(
+                    c,
+                    StopCause::Device {
+                        error: DeviceError::OutOfOrder { .. }
+                    }
+                )
+            },
+            2,
+        ),
+        (
+            BoardFault::Restart,
+            |c| {
+                matches!(
+                    c,
+                    StopCause::Device {
+                        error: DeviceError::DeviceRestarted
+                    }
+                )
+            },
+            2,
+        ),
+        (
+            BoardFault::Disconnect,
+            |c| {
+                matches!(
+                    c,
+                    StopCause::Device {
+                        error: DeviceError::LinkLost
+                    }
+                )
+            },
+            2,
+        ),
+        (
+            BoardFault::GoSilent,
+            |c| {
+                matches!(
+                    c,
+                    StopCause::Device {
+                        error: DeviceError::Silent { .. }
+                    }
+                )
+            },
+            // The link waits out its tolerance of 10 silent ticks.
+            11,
+        ),
+    ];
+    for (fault, expected, within) in cases {
+        let (link, engine) = tolerant_link();
+        let (device, mut emu) = board_with(sim_at([0.1, -0.2, 0.1], vec![], None), link);
+        let (mut core, mut q) = EngineCore::new(device, engine);
+        let (mut samples, mut events) = (Vec::new(), Vec::new());
+        // A healthy link first: no stop in 300 ticks of holding.
+        run(&mut core, &mut q, 300, |_, _| {}, &mut samples, &mut events);
+        assert_eq!(
+            first_stop(&events),
+            None,
+            "{fault:?}: stopped before the fault"
+        );
+        let injected_at = core.tick_count();
+        emu.inject(fault);
+        for _ in 0..100 {
+            run(&mut core, &mut q, 1, |_, _| {}, &mut samples, &mut events);
+            if first_stop(&events).is_some() {
+                break;
+            }
+        }
+        let (tick, cause) = first_stop(&events).unwrap_or_else(|| panic!("{fault:?}: no stop"));
+        assert!(expected(&cause), "{fault:?}: stopped for {cause:?}");
+        // The board acts on the fault at its next sample, up to 1 ms after the injection.
+        assert!(
+            tick <= injected_at + 1 + within,
+            "{fault:?}: injected before tick {injected_at}, stopped at {tick}"
+        );
+        // Safe state: the drives hold the pose or are off.
+        let s = samples.iter().find(|s| s.tick == tick).unwrap();
+        assert_eq!(s.mode, ModeTag::ProtectiveStop);
+        if fault == BoardFault::Restart {
+            // A restarted board comes back after the explicit reset.
+            q.commands
+                .push(EngineCommand::Request(Request::ResetStop))
+                .unwrap();
+            let before = events.len();
+            run(&mut core, &mut q, 300, |_, _| {}, &mut samples, &mut events);
+            assert!(
+                !events[before..]
+                    .iter()
+                    .any(|e| matches!(e, EngineEvent::ProtectiveStop { .. })),
+                "{:?}",
+                &events[before..]
+            );
+            assert_eq!(core.mode(), Mode::Idle);
+        }
+        drop(core);
+        emu.stop();
+    }
+}
+
+fn hip_ise(samples: &[EngineSample]) -> f64 {
+    samples
+        .iter()
+        .filter(|s| s.mode == ModeTag::Run)
+        .map(|s| s.e[0] * s.e[0] * 1e-3)
+        .sum()
+}
+
+#[test]
+fn training_and_run_over_the_wire_match_the_simulated_device() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let target = Limb3Trajectory::gait(4.0, 0.6, 4.0);
+    let start = target.setpoint(0.0).q;
+    let hand = DisturbanceSpec::GuidingHand {
+        links: [true; 3],
+        stiffness_n_per_m: 400.0,
+        damping_ns_per_m: 10.0,
+        max_force_n: 30.0,
+        start_s: 0.5,
+    };
+
+    // Training over the wire: the emulated board's plant carries the therapist's hand.
+    let (link, engine) = tolerant_link();
+    let (device, emu) = board_with(sim_at(start, vec![hand], Some(&target)), link);
+    let (mut core, mut q) = EngineCore::new(device, engine);
+    let (mut samples, mut events) = (Vec::new(), Vec::new());
+    run(&mut core, &mut q, 500, |_, _| {}, &mut samples, &mut events);
+    q.commands
+        .push(EngineCommand::Request(Request::StartTraining {
+            joints: JointMask::ALL,
+        }))
+        .unwrap();
+    run(
+        &mut core,
+        &mut q,
+        4000,
+        |_, _| {},
+        &mut samples,
+        &mut events,
+    );
+    assert_eq!(first_stop(&events), None, "{events:?}");
+    let table = trained_trajectory(&samples, 20).unwrap();
+    let swing = table
+        .angles_rad
+        .iter()
+        .map(|q| q[1])
+        .fold(f64::NEG_INFINITY, f64::max)
+        - table
+            .angles_rad
+            .iter()
+            .map(|q| q[1])
+            .fold(f64::INFINITY, f64::min);
+    assert!(
+        swing > 0.3,
+        "the hand moved the knee {swing} rad over the wire"
+    );
+    drop(core);
+    emu.stop();
+
+    // Run the trained trajectory over the wire and on the simulated device.
+    let trained = Limb3Trajectory::from_table(&table).unwrap();
+    let run_start = trained.setpoint(0.0).q;
+    let replay = |serial: bool| -> (f64, Vec<EngineEvent>) {
+        let (mut samples, mut events) = (Vec::new(), Vec::new());
+        let send = |q: &mut EngineQueues| {
+            q.commands
+                .push(EngineCommand::LoadTrajectory(Box::new(trained.clone())))
+                .unwrap();
+        };
+        if serial {
+            let (link, engine) = tolerant_link();
+            let (device, emu) = board_with(sim_at(run_start, vec![], None), link);
+            let (mut core, mut q) = EngineCore::new(device, engine);
+            send(&mut q);
+            run(&mut core, &mut q, 500, |_, _| {}, &mut samples, &mut events);
+            q.commands
+                .push(EngineCommand::Request(Request::StartRun {
+                    joints: JointMask::ALL,
+                }))
+                .unwrap();
+            run(
+                &mut core,
+                &mut q,
+                5500,
+                |_, _| {},
+                &mut samples,
+                &mut events,
+            );
+            drop(core);
+            emu.stop();
+        } else {
+            let (mut core, mut q) = EngineCore::new(
+                SimLimb3Device::new(sim_at(run_start, vec![], None)),
+                EngineConfig::default(),
+            );
+            send(&mut q);
+            for k in 0..6000 {
+                if k % 100 == 0 {
+                    let _ = q.commands.push(EngineCommand::Heartbeat);
+                }
+                if k == 500 {
+                    q.commands
+                        .push(EngineCommand::Request(Request::StartRun {
+                            joints: JointMask::ALL,
+                        }))
+                        .unwrap();
+                }
+                core.tick();
+                while let Ok(s) = q.samples.pop() {
+                    samples.push(s);
+                }
+                while let Ok(e) = q.events.pop() {
+                    events.push(e);
+                }
+            }
+        }
+        (hip_ise(&samples), events)
+    };
+    let (wire, wire_events) = replay(true);
+    let (sim, _) = replay(false);
+    assert_eq!(first_stop(&wire_events), None, "{wire_events:?}");
+    assert!(
+        wire_events
+            .iter()
+            .any(|e| matches!(e, EngineEvent::RunFinished { .. })),
+        "{wire_events:?}"
+    );
+    // Stated bound: within a factor of 2 (the wire adds up to a tick of latency and the
+    // emulator's own clock), or 2e-6 rad^2 s.
+    assert!(
+        wire < 2.0 * sim + 2e-6 && sim < 2.0 * wire + 2e-6,
+        "hip ISE over the wire {wire}, simulated {sim}"
+    );
+}
