@@ -43,6 +43,20 @@ pub enum Command {
     /// Real-time benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// A board emulator on a pseudo-terminal, running the simulated limb behind the board
+    /// protocol (docs/protocol.md). Type a fault on stdin to inject it: corrupt, drop N,
+    /// swap, silent, disconnect, restart.
+    EmulateBoard(EmulateBoardArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct EmulateBoardArgs {
+    /// Where to put the board's serial port (a symlink to the pseudo-terminal).
+    #[arg(long)]
+    pub port: PathBuf,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long, value_parser = parse_duration)]
+    pub seconds: Option<f64>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -190,6 +204,14 @@ pub enum CliError {
     ReferenceConflict,
     #[error(transparent)]
     Bench(#[from] crate::engine::bench::BenchError),
+    #[error("pseudo-terminal: {0}")]
+    Pty(#[from] serialport::Error),
+    #[error(
+        "{path} exists and is not a link this command made; remove it or choose another --port"
+    )]
+    PortExists { path: String },
+    #[error(transparent)]
+    Sim(#[from] crate::device::sim::limb3::SimError),
 }
 
 pub fn parse_triplet(s: &str) -> Result<[f64; 3], String> {
@@ -240,6 +262,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Simulate(SimulateCommand::Bws(args)) => simulate_bws(&args),
         Command::Simulate(SimulateCommand::Limb3(args)) => simulate_limb3(&args),
         Command::Bench(BenchCommand::Engine(args)) => bench_engine(&args),
+        Command::EmulateBoard(args) => emulate_board(&args),
         Command::Experiments(args) => {
             let report = experiments::run_all(&mut std::io::stderr())?;
             print!("{report}");
@@ -440,5 +463,73 @@ fn bench_engine(args: &BenchEngineArgs) -> Result<(), CliError> {
             r.status.dropped.samples
         );
     }
+    Ok(())
+}
+
+fn parse_fault(line: &str) -> Option<crate::device::emulator::BoardFault> {
+    use crate::device::emulator::BoardFault;
+    let mut words = line.split_whitespace();
+    Some(match words.next()? {
+        "corrupt" => BoardFault::CorruptNext,
+        "drop" => BoardFault::DropFrames(words.next().and_then(|n| n.parse().ok()).unwrap_or(1)),
+        "swap" => BoardFault::SwapNextTwo,
+        "silent" => BoardFault::GoSilent,
+        "disconnect" => BoardFault::Disconnect,
+        "restart" => BoardFault::Restart,
+        _ => return None,
+    })
+}
+
+fn emulate_board(args: &EmulateBoardArgs) -> Result<(), CliError> {
+    use crate::device::serial::Limb3Calibration;
+    use crate::device::sim::limb3::{Limb3Sim, Limb3SimConfig};
+    use serialport::SerialPort;
+    let (master, slave) = serialport::TTYPort::pair()?;
+    let slave_path = slave.name().unwrap_or_default();
+    let link = &args.port;
+    if let Ok(meta) = std::fs::symlink_metadata(link) {
+        if !meta.file_type().is_symlink() {
+            return Err(CliError::PortExists {
+                path: link.display().to_string(),
+            });
+        }
+        std::fs::remove_file(link)?;
+    }
+    std::os::unix::fs::symlink(&slave_path, link)?;
+    let sim = Limb3Sim::new(Limb3SimConfig::default(), None, [0.0; 3], [0.0; 3])?;
+    let mut board = crate::device::emulator::spawn(
+        Box::new(master),
+        sim,
+        Limb3Calibration::default(),
+        std::time::Duration::from_millis(1),
+    )?;
+    eprintln!("board emulator on {slave_path}, linked at {}: 1 kHz limb sensor frames; faults on stdin (corrupt, drop N, swap, silent, disconnect, restart)", link.display());
+    let (mut faults_tx, mut faults_rx) = rtrb::RingBuffer::new(16);
+    std::thread::Builder::new()
+        .name("board-console".into())
+        .spawn(move || {
+            for line in std::io::stdin().lines().map_while(Result::ok) {
+                match parse_fault(&line) {
+                    Some(f) => {
+                        let _ = faults_tx.push(f);
+                    }
+                    None => eprintln!("unknown fault {line:?}"),
+                }
+            }
+        })?;
+    let began = std::time::Instant::now();
+    let limit = args.seconds.map(std::time::Duration::from_secs_f64);
+    while limit.is_none_or(|l| began.elapsed() < l) {
+        while let Ok(f) = faults_rx.pop() {
+            eprintln!("injecting {f:?}");
+            board.inject(f);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let sent = board.frames_sent();
+    board.stop();
+    drop(slave);
+    let _ = std::fs::remove_file(link);
+    eprintln!("board emulator stopped after {sent} frames");
     Ok(())
 }

@@ -388,3 +388,42 @@ fn training_and_run_over_the_wire_match_the_simulated_device() {
         "hip ISE over the wire {wire}, simulated {sim}"
     );
 }
+
+#[test]
+fn the_emulate_board_command_serves_a_board_at_a_path() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("board");
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_rehab-console"))
+        .args([
+            "emulate-board",
+            "--port",
+            path.to_str().unwrap(),
+            "--seconds",
+            "3",
+        ])
+        .stdin(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The link appears once the emulator runs (polling a file is the only signal there is).
+    let began = std::time::Instant::now();
+    while !path.exists() && began.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut device = SerialLimb3Device::open(SerialConfig::new(path.to_str().unwrap())).unwrap();
+    assert!(device.wait_until_ready(Duration::from_secs(2)));
+    let Ok(rehab_console::device::Reading::Limb3(r)) = device.read() else {
+        panic!("no reading")
+    };
+    assert!(
+        r.angle_rad.iter().all(|a| a.abs() < 0.05),
+        "{:?}",
+        r.angle_rad
+    );
+    drop(device);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("stopped after"));
+    assert!(!path.exists(), "the link is removed on exit");
+}

@@ -3,6 +3,7 @@
 //! cells, saturating drives). The engine drives any [`Device`] without knowing which.
 
 pub mod emulator;
+pub mod profile;
 pub mod protocol;
 pub mod serial;
 pub mod sim;

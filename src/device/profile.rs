@@ -1,0 +1,105 @@
+//! Which device the engine drives: chosen per device profile, simulated or hardware, behind
+//! the same [`Device`] trait.
+
+use serde::{Deserialize, Serialize};
+
+use super::serial::{SerialConfig, SerialError, SerialLimb3Device};
+use super::sim::bws::{BwsSim, BwsSimConfig};
+use super::sim::device::{SimBwsDevice, SimLimb3Device};
+use super::sim::limb3::{Limb3Sim, Limb3SimConfig, SimError};
+use super::{Actuation, Device, DeviceError, DeviceHealth, DeviceKind, Reading};
+use crate::model::bws::BwsState;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum DeviceProfile {
+    /// The simulated limb robot, starting at rest at `start_rad`.
+    SimLimb3 {
+        sim: Box<Limb3SimConfig>,
+        start_rad: [f64; 3],
+    },
+    /// The simulated BWS unit.
+    SimBws { sim: BwsSimConfig },
+    /// The limb robot's board on a serial port.
+    SerialLimb3 { serial: SerialConfig },
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileError {
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error(transparent)]
+    Serial(#[from] SerialError),
+}
+
+impl DeviceProfile {
+    pub fn open(&self) -> Result<Box<dyn Device>, ProfileError> {
+        Ok(match self {
+            Self::SimLimb3 { sim, start_rad } => Box::new(SimLimb3Device::new(Limb3Sim::new(
+                (**sim).clone(),
+                None,
+                *start_rad,
+                [0.0; 3],
+            )?)),
+            Self::SimBws { sim } => {
+                Box::new(SimBwsDevice::new(BwsSim::new(*sim, BwsState::default())))
+            }
+            Self::SerialLimb3 { serial } => Box::new(SerialLimb3Device::open(serial.clone())?),
+        })
+    }
+}
+
+impl Device for Box<dyn Device> {
+    fn kind(&self) -> DeviceKind {
+        (**self).kind()
+    }
+    fn read(&mut self) -> Result<Reading, DeviceError> {
+        (**self).read()
+    }
+    fn write(&mut self, actuation: &Actuation, dt: f64) -> Result<(), DeviceError> {
+        (**self).write(actuation, dt)
+    }
+    fn health(&self) -> DeviceHealth {
+        (**self).health()
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn profiles_round_trip_as_json_and_open_the_right_device() {
+        let profiles = [
+            DeviceProfile::SimLimb3 {
+                sim: Box::default(),
+                start_rad: [0.1, 0.0, 0.0],
+            },
+            DeviceProfile::SimBws {
+                sim: BwsSimConfig::default(),
+            },
+        ];
+        for p in &profiles {
+            let json = serde_json::to_string(p).unwrap();
+            let back: DeviceProfile = serde_json::from_str(&json).unwrap();
+            assert_eq!(&back, p);
+        }
+        let mut limb = profiles[0].open().unwrap();
+        assert_eq!(limb.kind(), DeviceKind::Limb3);
+        let Ok(Reading::Limb3(r)) = limb.read() else {
+            panic!("limb reading")
+        };
+        assert!((r.angle_rad[0] - 0.1).abs() < 1e-4);
+        assert_eq!(profiles[1].open().unwrap().kind(), DeviceKind::Bws);
+        let missing = DeviceProfile::SerialLimb3 {
+            serial: SerialConfig::new("/dev/no-such-board"),
+        };
+        assert!(matches!(
+            missing.open(),
+            Err(ProfileError::Serial(SerialError::Open { .. }))
+        ));
+    }
+}
