@@ -744,3 +744,47 @@ fn a_bws_stop_holds_the_patient_where_it_happened() {
         );
     }
 }
+
+#[test]
+fn bws_support_can_change_mid_session_but_its_pattern_cannot() {
+    let sim = BwsSim::new(BwsSimConfig::default(), BwsState::default());
+    let mut rig = Rig::new(SimBwsDevice::new(sim), EngineConfig::default());
+    let options = BwsOptions {
+        support_force_n: 150.0,
+        pattern: PassivePattern::HealthyGait,
+        ..Default::default()
+    };
+    rig.send(EngineCommand::SetBwsOptions(options));
+    rig.request(Request::StartBws);
+    rig.run(3000, true);
+    rig.send(EngineCommand::SetBwsOptions(BwsOptions {
+        support_force_n: 250.0,
+        ..options
+    }));
+    rig.send(EngineCommand::SetBwsOptions(BwsOptions {
+        pattern: PassivePattern::PatientGait,
+        ..options
+    }));
+    rig.run(3000, true);
+    assert!(rig.events.iter().any(|e| matches!(
+        e,
+        EngineEvent::Refused {
+            reason: Refusal::NotIdle,
+            ..
+        }
+    )));
+    assert_eq!(rig.stop_event(), None);
+    let last_second = &rig.samples[rig.samples.len() - 1000..];
+    let mean = last_second.iter().map(|s| s.support_force).sum::<f64>() / 1000.0;
+    assert!((mean - 250.0).abs() < 5.0, "{mean}");
+    // Still the healthy-gait amplitude (6 mm), not the patient's pattern.
+    let swing = last_second
+        .iter()
+        .map(|s| s.x_d)
+        .fold(f64::NEG_INFINITY, f64::max)
+        - last_second
+            .iter()
+            .map(|s| s.x_d)
+            .fold(f64::INFINITY, f64::min);
+    assert!((swing - 0.012).abs() < 0.001, "{swing}");
+}

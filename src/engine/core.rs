@@ -493,13 +493,34 @@ impl<D: Device> EngineCore<D> {
                 }
             }
             EngineCommand::SetBwsOptions(o) => {
+                let running = matches!(
+                    self.mode,
+                    Mode::Bws
+                        | Mode::Paused {
+                            resume_to: Resumable::Bws,
+                            ..
+                        }
+                );
+                let same_motion = o.pattern == self.bws_options.pattern
+                    && o.controller == self.bws_options.controller;
+                if running && !same_motion {
+                    // A new pattern or law mid-session would make the set-point jump; the
+                    // support force may change (it ramps).
+                    self.emit(EngineEvent::Refused {
+                        tick: self.tick,
+                        reason: Refusal::NotIdle,
+                    });
+                    return;
+                }
                 self.bws_options = o;
-                if !matches!(self.mode, Mode::Bws) {
+                if self.bws.kind() != o.controller {
                     self.bws = BwsController::new(
                         o.controller,
                         self.config.bws_gains,
                         self.config.bws_model,
                     );
+                    // Start from where the motor is, or the law would jump to phi_d = 0.
+                    self.bws.reset(self.last_bws_phi);
                 }
             }
             EngineCommand::Jog {
