@@ -411,8 +411,12 @@ fn the_emulate_board_command_serves_a_board_at_a_path() {
     while !path.exists() && began.elapsed() < Duration::from_secs(5) {
         std::thread::sleep(Duration::from_millis(10));
     }
-    let mut device = SerialLimb3Device::open(SerialConfig::new(path.to_str().unwrap())).unwrap();
-    assert!(device.wait_until_ready(Duration::from_secs(2)));
+    // Opened the way the server will: from a device profile.
+    let profile = rehab_console::device::profile::DeviceProfile::SerialLimb3 {
+        serial: SerialConfig::new(path.to_str().unwrap()),
+    };
+    let mut device = profile.open().unwrap();
+    assert_eq!(device.kind(), rehab_console::device::DeviceKind::Limb3);
     let Ok(rehab_console::device::Reading::Limb3(r)) = device.read() else {
         panic!("no reading")
     };

@@ -30,6 +30,8 @@ pub enum ProfileError {
     Sim(#[from] SimError),
     #[error(transparent)]
     Serial(#[from] SerialError),
+    #[error("the board on {path} sent no frame within 2 s of opening the port")]
+    NotResponding { path: String },
 }
 
 impl DeviceProfile {
@@ -44,7 +46,17 @@ impl DeviceProfile {
             Self::SimBws { sim } => {
                 Box::new(SimBwsDevice::new(BwsSim::new(*sim, BwsState::default())))
             }
-            Self::SerialLimb3 { serial } => Box::new(SerialLimb3Device::open(serial.clone())?),
+            Self::SerialLimb3 { serial } => {
+                let mut device = SerialLimb3Device::open(serial.clone())?;
+                // The engine must not start on a board that has not spoken: its first tick
+                // would be a protective stop for silence.
+                if !device.wait_until_ready(std::time::Duration::from_secs(2)) {
+                    return Err(ProfileError::NotResponding {
+                        path: serial.path.clone(),
+                    });
+                }
+                Box::new(device)
+            }
         })
     }
 }
