@@ -100,7 +100,7 @@ fn lyapunov_function_decreases_along_closed_loop_runs() {
     for variant in 1..=3 {
         let (run, summary) = samples(variant, BwsControllerKind::PdCompensated, 20_000.0, 2.0);
         assert!(!summary.diverged);
-        let l: Vec<f64> = run.iter().map(|s| s.lyapunov).collect();
+        let l: Vec<f64> = run.iter().map(|s| s.bws.lyapunov).collect();
         // Below this the errors are at floating-point level and L only jitters.
         let floor = 1e-9 * l[0];
         let above: Vec<f64> = l.iter().copied().take_while(|v| *v > floor).collect();

@@ -179,8 +179,8 @@ fn e_stop_is_honoured_within_one_tick_and_latches_until_reset() {
             ..
         }
     )));
-    let held = rig.sample_at(1500).q[0];
-    let later = rig.samples.last().unwrap().q[0];
+    let held = rig.sample_at(1500).limb.q[0];
+    let later = rig.samples.last().unwrap().limb.q[0];
     assert!((later - held).abs() < 0.02, "held {held}, later {later}");
     rig.request(Request::ResetStop);
     rig.run(1, true);
@@ -209,8 +209,8 @@ fn a_joint_pushed_past_its_limit_stops_at_the_crossing_tick() {
     };
     assert!(angle_rad > 0.1);
     // The tick before was inside the range, the stop tick is the first outside.
-    assert!(rig.sample_at(tick - 1).q[0] <= 0.1);
-    assert!(rig.sample_at(tick).q[0] > 0.1);
+    assert!(rig.sample_at(tick - 1).limb.q[0] <= 0.1);
+    assert!(rig.sample_at(tick).limb.q[0] > 0.1);
     assert_eq!(rig.sample_at(tick).mode, ModeTag::ProtectiveStop);
 }
 
@@ -246,9 +246,9 @@ fn a_nan_sensor_turns_the_drives_off_on_that_tick() {
     let mut rig = Rig::new(device, EngineConfig::default());
     rig.run(1000, true);
     assert_eq!(rig.stop_event(), Some((700, StopCause::SensorNotFinite)));
-    assert_eq!(rig.sample_at(700).tau, [0.0; 3]);
+    assert_eq!(rig.sample_at(700).limb.tau, [0.0; 3]);
     assert!(
-        rig.sample_at(699).tau[0].abs() > 0.1,
+        rig.sample_at(699).limb.tau[0].abs() > 0.1,
         "holding against gravity before"
     );
 }
@@ -275,7 +275,7 @@ fn frozen_load_cells_and_a_pulled_cable_are_caught() {
             }
         ))
     );
-    assert_eq!(rig.sample_at(250).tau, [0.0; 3]);
+    assert_eq!(rig.sample_at(250).limb.tau, [0.0; 3]);
 }
 
 #[test]
@@ -303,8 +303,8 @@ fn a_silent_client_pauses_a_run_and_holds() {
         .unwrap();
     // Heartbeat at tick 0, watchdog 0.5 s: the first tick more than 500 ms later.
     assert_eq!(paused, 501);
-    let a = rig.sample_at(paused + 1000).q[0];
-    let b = rig.samples.last().unwrap().q[0];
+    let a = rig.sample_at(paused + 1000).limb.q[0];
+    let b = rig.samples.last().unwrap().limb.q[0];
     assert!((a - b).abs() < 0.01, "holds after pausing: {a} vs {b}");
     rig.request(Request::Resume);
     rig.run(10, true);
@@ -328,7 +328,7 @@ fn mode_changes_blend_torque_so_nothing_jumps() {
     rig.run(500, true);
     let step = |k: usize| {
         (0..3)
-            .map(|j| (rig.samples[k].tau[j] - rig.samples[k - 1].tau[j]).abs())
+            .map(|j| (rig.samples[k].limb.tau[j] - rig.samples[k - 1].limb.tau[j]).abs())
             .fold(0.0, f64::max)
     };
     // Every change of mode or of Run phase (Idle -> Approach -> Run -> Idle).
@@ -373,7 +373,7 @@ fn calibration_zeroes_the_current_pose() {
         (offsets[0] - 0.15).abs() < 0.01 && (offsets[1] + 0.2).abs() < 0.01,
         "{offsets:?}"
     );
-    let q = rig.samples.last().unwrap().q;
+    let q = rig.samples.last().unwrap().limb.q;
     assert!(q.iter().all(|v| v.abs() < 0.01), "{q:?}");
     // Jog and SetZero are for Calibrate only.
     rig.request(Request::Stop);
@@ -475,6 +475,7 @@ fn run_repeats_and_finishes_back_in_idle() {
         .iter()
         .rfind(|s| s.mode == ModeTag::Run)
         .unwrap()
+        .limb
         .q_set[0];
     assert!((last_set - end).abs() < 1e-3, "{last_set} vs {end}");
 }
@@ -511,9 +512,12 @@ fn trained_trajectory_replays_within_bound_of_the_offline_simulation() {
     // The hand moved the limb along the gait (the trained motion is not a still pose).
     let swing = trained
         .iter()
-        .map(|s| s.q[1])
+        .map(|s| s.limb.q[1])
         .fold(f64::NEG_INFINITY, f64::max)
-        - trained.iter().map(|s| s.q[1]).fold(f64::INFINITY, f64::min);
+        - trained
+            .iter()
+            .map(|s| s.limb.q[1])
+            .fold(f64::INFINITY, f64::min);
     assert!(swing > 0.4, "knee swing {swing} rad");
     // What a recorder keeps: every 20th tick (50 Hz), times from 0.
     let table = trained_trajectory(&rig.samples, 20).unwrap();
@@ -536,7 +540,7 @@ fn trained_trajectory_replays_within_bound_of_the_offline_simulation() {
             .ise_rad2_s
     };
 
-    let final_pose = rig.samples.last().unwrap().q;
+    let final_pose = rig.samples.last().unwrap().limb.q;
     let mut run = Rig::new(limb(vec![], final_pose, None), EngineConfig::default());
     run.send(EngineCommand::LoadTrajectory(Box::new(replay)));
     run.request(Request::StartRun {
@@ -553,7 +557,7 @@ fn trained_trajectory_replays_within_bound_of_the_offline_simulation() {
     let mut ise = [0.0; 3];
     for s in &replayed {
         for j in 0..3 {
-            ise[j] += s.e[j] * s.e[j] * dt;
+            ise[j] += s.limb.e[j] * s.limb.e[j] * dt;
         }
     }
     for j in 0..3 {
@@ -588,20 +592,20 @@ fn bws_holds_a_ramped_support_force_and_follows_its_pattern() {
     // The rope force swings with the gait (the chair's mass accelerates); its mean over the
     // last second, two gait cycles, is the support.
     let last_second = &rig.samples[rig.samples.len() - 1000..];
-    let mean = last_second.iter().map(|s| s.support_force).sum::<f64>() / 1000.0;
+    let mean = last_second.iter().map(|s| s.bws.support_force).sum::<f64>() / 1000.0;
     assert!((mean - 300.0).abs() < 5.0, "{mean}");
     let late_error = rig
         .samples
         .iter()
         .skip(3000)
-        .map(|s| s.e_p.abs())
+        .map(|s| s.bws.e_p.abs())
         .fold(0.0, f64::max);
     assert!(late_error < 1e-4, "passive error {late_error} m");
     // No jump in motor torque anywhere, including the ramp-in.
     let worst = rig
         .samples
         .windows(2)
-        .map(|w| (w[1].m_z - w[0].m_z).abs())
+        .map(|w| (w[1].bws.m_z - w[0].bws.m_z).abs())
         .fold(0.0, f64::max);
     assert!(worst < 0.05, "largest motor torque step {worst} Nm");
 }
@@ -634,12 +638,12 @@ fn the_first_unloaded_run_becomes_the_reference_for_loaded_runs() {
         rig.samples
             .iter()
             .filter(|s| s.mode == ModeTag::Run)
-            .map(|s| s.e[0] * s.e[0] * 1e-3)
+            .map(|s| s.limb.e[0] * s.limb.e[0] * 1e-3)
             .sum::<f64>()
     };
     let loaded = run("500g", Some(reference.clone()));
     // The force loop tracks tau_R: the loaded samples carry it.
-    assert!(loaded.samples.iter().any(|s| s.tau_ref != [0.0; 3]));
+    assert!(loaded.samples.iter().any(|s| s.limb.tau_ref != [0.0; 3]));
     let (a, b) = (hip_ise(&unloaded), hip_ise(&loaded));
     assert!(
         b < 1.25 * a,
@@ -674,16 +678,19 @@ fn bws_follows_a_recorded_pattern_and_a_share_of_body_weight() {
     // It moves like the pattern it recorded (amplitude 6 mm) and tracks it to micrometres.
     let swing = last_second
         .iter()
-        .map(|s| s.x_d)
+        .map(|s| s.bws.x_d)
         .fold(f64::NEG_INFINITY, f64::max)
         - last_second
             .iter()
-            .map(|s| s.x_d)
+            .map(|s| s.bws.x_d)
             .fold(f64::INFINITY, f64::min);
     assert!((swing - 0.012).abs() < 0.001, "{swing}");
-    let worst = last_second.iter().map(|s| s.e_p.abs()).fold(0.0, f64::max);
+    let worst = last_second
+        .iter()
+        .map(|s| s.bws.e_p.abs())
+        .fold(0.0, f64::max);
     assert!(worst < 1e-4, "{worst}");
-    let mean = last_second.iter().map(|s| s.support_force).sum::<f64>() / 1000.0;
+    let mean = last_second.iter().map(|s| s.bws.support_force).sum::<f64>() / 1000.0;
     assert!((mean - 206.0).abs() < 5.0, "{mean}");
 }
 
@@ -701,9 +708,9 @@ fn a_board_fault_flag_stops_on_the_tick_it_is_raised_and_zero_offsets_come_from_
     assert_eq!(rig.stop_event(), Some((400, StopCause::DeviceFault)));
     // The profile's offsets apply from the first tick: the limb reads zero where it starts.
     assert!(
-        rig.sample_at(0).q.iter().all(|v| v.abs() < 1e-4),
+        rig.sample_at(0).limb.q.iter().all(|v| v.abs() < 1e-4),
         "{:?}",
-        rig.sample_at(0).q
+        rig.sample_at(0).limb.q
     );
 }
 
@@ -723,24 +730,28 @@ fn a_bws_stop_holds_the_patient_where_it_happened() {
     rig.run(6000, true);
     let (tick, cause) = rig.stop_event().unwrap();
     assert!(matches!(cause, StopCause::BwsTravel { .. }), "{cause:?}");
-    let at_stop = rig.sample_at(tick).x;
+    let at_stop = rig.sample_at(tick).bws.x;
     // The simulated load stays what it was when the unit stopped.
     let before: Vec<f64> = rig
         .samples
         .iter()
         .filter(|s| s.tick + 200 > tick && s.tick <= tick)
-        .map(|s| s.support_force)
+        .map(|s| s.bws.support_force)
         .collect();
     let force_at_stop = before.iter().sum::<f64>() / before.len() as f64;
     let later: Vec<&EngineSample> = rig.samples.iter().filter(|s| s.tick > tick + 500).collect();
     assert!(!later.is_empty());
     // Held: the chair stays near where it was, and the patient's weight stays on the rope.
     for s in later {
-        assert!((s.x - at_stop).abs() < 0.002, "x {} vs {at_stop}", s.x);
         assert!(
-            (s.support_force - force_at_stop).abs() < 20.0,
+            (s.bws.x - at_stop).abs() < 0.002,
+            "x {} vs {at_stop}",
+            s.bws.x
+        );
+        assert!(
+            (s.bws.support_force - force_at_stop).abs() < 20.0,
             "{} vs {force_at_stop}",
-            s.support_force
+            s.bws.support_force
         );
     }
 }
@@ -775,16 +786,16 @@ fn bws_support_can_change_mid_session_but_its_pattern_cannot() {
     )));
     assert_eq!(rig.stop_event(), None);
     let last_second = &rig.samples[rig.samples.len() - 1000..];
-    let mean = last_second.iter().map(|s| s.support_force).sum::<f64>() / 1000.0;
+    let mean = last_second.iter().map(|s| s.bws.support_force).sum::<f64>() / 1000.0;
     assert!((mean - 250.0).abs() < 5.0, "{mean}");
     // Still the healthy-gait amplitude (6 mm), not the patient's pattern.
     let swing = last_second
         .iter()
-        .map(|s| s.x_d)
+        .map(|s| s.bws.x_d)
         .fold(f64::NEG_INFINITY, f64::max)
         - last_second
             .iter()
-            .map(|s| s.x_d)
+            .map(|s| s.bws.x_d)
             .fold(f64::INFINITY, f64::min);
     assert!((swing - 0.012).abs() < 0.001, "{swing}");
 }

@@ -258,7 +258,7 @@ fn hip_ise(samples: &[EngineSample]) -> f64 {
     samples
         .iter()
         .filter(|s| s.mode == ModeTag::Run)
-        .map(|s| s.e[0] * s.e[0] * 1e-3)
+        .map(|s| s.limb.e[0] * s.limb.e[0] * 1e-3)
         .sum()
 }
 

@@ -64,12 +64,12 @@ fn bits(scenario: &Limb3Scenario) -> Vec<[u64; 6]> {
     let mut out = Vec::new();
     run_limb3(scenario, |s| {
         out.push([
-            s.q[0].to_bits(),
-            s.q[1].to_bits(),
-            s.q[2].to_bits(),
-            s.tau[0].to_bits(),
-            s.tau_h[0].to_bits(),
-            s.tau_h[2].to_bits(),
+            s.limb.q[0].to_bits(),
+            s.limb.q[1].to_bits(),
+            s.limb.q[2].to_bits(),
+            s.limb.tau[0].to_bits(),
+            s.limb.tau_h[0].to_bits(),
+            s.limb.tau_h[2].to_bits(),
         ])
     })
     .unwrap();
@@ -100,7 +100,7 @@ fn adaptive_substeps_agree_with_sixteen_fixed_to_a_tenth_of_a_count() {
         s.sim.load_cell_noise_n = [0.0; 3];
         s.sim.encoder_counts_per_rev = [1e15; 3];
         let mut q = Vec::new();
-        run_limb3(&s, |x| q.push(x.q)).unwrap();
+        run_limb3(&s, |x| q.push(x.limb.q)).unwrap();
         q
     };
     let (coarse, fine) = (run(None), run(Some(16)));

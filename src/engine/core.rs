@@ -13,6 +13,7 @@ use crate::control::bws::{BwsController, BwsControllerKind, BwsGains};
 use crate::control::limb3::{
     DriveLimits, Limb3ControlInput, Limb3Controller, Limb3ControllerConfig, PffcGains,
 };
+use crate::control::signals::{BwsSignals, Limb3Signals};
 use crate::control::trajectory::{
     JointSetpoint, Limb3Trajectory, PassivePattern, PassiveSetpoint, RecordedPattern,
 };
@@ -226,29 +227,14 @@ pub struct EngineSample {
     pub stop_latched: bool,
     /// Drives whose command hit their torque limit this tick.
     pub saturated: [bool; 3],
-    pub q_set: [f64; 3],
-    pub q: [f64; 3],
+    /// The limb's signals (zero on the BWS unit).
+    pub limb: Limb3Signals,
     pub qd: [f64; 3],
-    pub e: [f64; 3],
-    pub tau: [f64; 3],
-    pub tau_position: [f64; 3],
-    pub tau_force: [f64; 3],
-    pub tau_h: [f64; 3],
-    pub tau_ref: [f64; 3],
     /// Trajectory time while a Run replays (the reference torque is indexed by it).
     pub traj_t_s: Option<f64>,
     pub cuff_force_n: [[f64; 2]; 3],
-    pub x_d: f64,
-    pub x: f64,
-    pub phi_d: f64,
-    pub phi: f64,
-    pub e_p: f64,
-    pub e_a: f64,
-    pub m_z: f64,
-    pub m_z_pd: f64,
-    pub m_z_comp: f64,
-    pub support_force: f64,
-    pub lyapunov: f64,
+    /// The BWS unit's signals (zero on the limb).
+    pub bws: BwsSignals,
 }
 
 /// The async side's ends of the queues.
@@ -764,16 +750,20 @@ impl<D: Device> EngineCore<D> {
         self.last_torque = applied;
         sample.mode = self.mode_tag();
         sample.stop_latched = matches!(self.mode, Mode::ProtectiveStop { .. });
-        sample.q_set = setpoint.q;
-        sample.q = q;
+        let (traj_t_s, tau_ref) = std::mem::take(&mut self.replay_report);
+        sample.limb = Limb3Signals {
+            q_set: setpoint.q,
+            q,
+            e: std::array::from_fn(|j| setpoint.q[j] - q[j]),
+            tau: applied,
+            tau_position: out.tau_position,
+            tau_force: out.tau_force,
+            tau_h,
+            tau_ref,
+        };
         sample.qd = qd;
-        sample.e = std::array::from_fn(|j| setpoint.q[j] - q[j]);
-        sample.tau = applied;
-        sample.tau_position = out.tau_position;
         sample.saturated = out.saturated;
-        sample.tau_force = out.tau_force;
-        sample.tau_h = tau_h;
-        (sample.traj_t_s, sample.tau_ref) = std::mem::take(&mut self.replay_report);
+        sample.traj_t_s = traj_t_s;
         sample.cuff_force_n = reading.cuff_force_n;
         sample
     }
@@ -1091,18 +1081,14 @@ impl<D: Device> EngineCore<D> {
             if matches!(self.mode, Mode::Bws) {
                 self.bws_t_s += h;
             }
-            sample.x_d = sp.x_m;
-            sample.x = reading.x_m;
-            sample.phi_d = out.phi_d;
-            sample.phi = reading.phi_rad;
             self.last_bws_phi = reading.phi_rad;
-            sample.e_p = out.e_p;
-            sample.e_a = out.e_a;
-            sample.m_z = self.last_bws_torque;
-            sample.m_z_pd = out.m_z_pd;
-            sample.m_z_comp = out.m_z_comp;
-            sample.support_force = reading.support_force_n;
-            sample.lyapunov = out.lyapunov;
+            sample.bws = BwsSignals::of_step(
+                &sp,
+                &reading.state(),
+                reading.support_force_n,
+                &out,
+                self.last_bws_torque,
+            );
         }
         if self.blend_ticks_left > 0 {
             self.blend_ticks_left -= 1;

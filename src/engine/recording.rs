@@ -20,7 +20,7 @@ pub fn trained_trajectory(samples: &[EngineSample], keep_every: usize) -> Option
     }
     Some(TrajectoryTable {
         time_s: kept.iter().map(|s| s.t_s - first).collect(),
-        angles_rad: kept.iter().map(|s| s.q).collect(),
+        angles_rad: kept.iter().map(|s| s.limb.q).collect(),
     })
 }
 
@@ -38,10 +38,10 @@ pub fn reference_torque(samples: &[EngineSample]) -> Option<ReferenceTorque> {
             continue;
         }
         reference.time_s.push(t);
-        reference.tau_r_nm.push(s.tau_h);
+        reference.tau_r_nm.push(s.limb.tau_h);
         reference
             .tau_joint_nm
-            .push(std::array::from_fn(|j| s.tau[j] + s.tau_h[j]));
+            .push(std::array::from_fn(|j| s.limb.tau[j] + s.limb.tau_h[j]));
     }
     (reference.time_s.len() >= 2).then_some(reference)
 }

@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::bws::{BwsController, BwsControllerKind, BwsGains};
 use crate::control::metrics::{ErrorAccumulator, PeakTracker};
+use crate::control::signals::BwsSignals;
 use crate::control::trajectory::PassivePattern;
 use crate::device::sim::bws::{BwsSim, BwsSimConfig};
 use crate::model::bws::{BwsParams, BwsState};
@@ -54,17 +55,7 @@ impl BwsScenario {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct BwsSample {
     pub t: f64,
-    pub x_d: f64,
-    pub x: f64,
-    pub phi_d: f64,
-    pub phi: f64,
-    pub e_p: f64,
-    pub e_a: f64,
-    pub m_z: f64,
-    pub m_z_pd: f64,
-    pub m_z_comp: f64,
-    pub support_force: f64,
-    pub lyapunov: f64,
+    pub bws: BwsSignals,
     /// Sliding variables of eq. (3) and `L'` of eq. (18): in `--extended` CSV only.
     pub s_a: f64,
     pub s_p: f64,
@@ -95,19 +86,20 @@ impl BwsSample {
     }
 
     pub fn csv_record(&self) -> [f64; 12] {
+        let b = &self.bws;
         [
             self.t,
-            self.x_d,
-            self.x,
-            self.phi_d,
-            self.phi,
-            self.e_p,
-            self.e_a,
-            self.m_z,
-            self.m_z_pd,
-            self.m_z_comp,
-            self.support_force,
-            self.lyapunov,
+            b.x_d,
+            b.x,
+            b.phi_d,
+            b.phi,
+            b.e_p,
+            b.e_a,
+            b.m_z,
+            b.m_z_pd,
+            b.m_z_comp,
+            b.support_force,
+            b.lyapunov,
         ]
     }
 }
@@ -193,17 +185,7 @@ pub fn run_bws(
             until_sample = decimation;
             on_sample(&BwsSample {
                 t,
-                x_d: sp.x_m,
-                x: sensors.x_m,
-                phi_d: out.phi_d,
-                phi: sensors.phi_rad,
-                e_p: out.e_p,
-                e_a: out.e_a,
-                m_z: out.m_z,
-                m_z_pd: out.m_z_pd,
-                m_z_comp: out.m_z_comp,
-                support_force: sensors.support_force_n,
-                lyapunov: out.lyapunov,
+                bws: BwsSignals::of_step(&sp, &measured, sensors.support_force_n, &out, out.m_z),
                 s_a: out.s_a,
                 s_p: out.s_p,
                 lyapunov_rate: out.lyapunov_rate,

@@ -7,6 +7,7 @@ use thiserror::Error;
 
 use crate::control::limb3::{Limb3ControlInput, Limb3Controller, Limb3ControllerConfig};
 use crate::control::metrics::{ErrorAccumulator, Limb3Metrics, PeakTracker};
+use crate::control::signals::Limb3Signals;
 use crate::control::trajectory::Limb3Trajectory;
 use crate::control::velocity::FilteredDerivative;
 use crate::device::sim::limb3::{interaction_torque, Limb3Sim, Limb3SimConfig, SimError};
@@ -75,7 +76,7 @@ impl ReferenceTorque {
     /// Appends one tick of a run (the seed's Set 2 keeps these from the unloaded run).
     pub fn push_sample(&mut self, s: &Limb3Sample) {
         self.time_s.push(s.t);
-        self.tau_r_nm.push(s.tau_h);
+        self.tau_r_nm.push(s.limb.tau_h);
         self.tau_joint_nm.push(s.tau_joint);
     }
 
@@ -143,14 +144,7 @@ impl Limb3Scenario {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Limb3Sample {
     pub t: f64,
-    pub q_set: [f64; 3],
-    pub q: [f64; 3],
-    pub e: [f64; 3],
-    pub tau: [f64; 3],
-    pub tau_position: [f64; 3],
-    pub tau_force: [f64; 3],
-    pub tau_h: [f64; 3],
-    pub tau_ref: [f64; 3],
+    pub limb: Limb3Signals,
     /// Total joint torque, drive plus interaction: what the reference run is compared on.
     pub tau_joint: [f64; 3],
     /// Largest force magnitude at any cuff.
@@ -185,15 +179,16 @@ impl Limb3Sample {
     pub fn csv_record(&self) -> Vec<f64> {
         let mut r = Vec::with_capacity(29);
         r.push(self.t);
+        let l = &self.limb;
         for group in [
-            &self.q_set,
-            &self.q,
-            &self.e,
-            &self.tau,
-            &self.tau_position,
-            &self.tau_force,
-            &self.tau_h,
-            &self.tau_ref,
+            &l.q_set,
+            &l.q,
+            &l.e,
+            &l.tau,
+            &l.tau_position,
+            &l.tau_force,
+            &l.tau_h,
+            &l.tau_ref,
             &self.tau_joint,
         ] {
             r.extend_from_slice(group);
@@ -282,14 +277,16 @@ pub fn run_limb3(
         }
         on_sample(&Limb3Sample {
             t,
-            q_set: setpoint.q,
-            q: sensors.angle_rad,
-            e,
-            tau: out.tau,
-            tau_position: out.tau_position,
-            tau_force: out.tau_force,
-            tau_h,
-            tau_ref,
+            limb: Limb3Signals {
+                q_set: setpoint.q,
+                q: sensors.angle_rad,
+                e,
+                tau: out.tau,
+                tau_position: out.tau_position,
+                tau_force: out.tau_force,
+                tau_h,
+                tau_ref,
+            },
             tau_joint,
             interaction_force,
         });
