@@ -1090,9 +1090,6 @@ impl<D: Device> EngineCore<D> {
                 self.last_bws_torque,
             );
         }
-        if self.blend_ticks_left > 0 {
-            self.blend_ticks_left -= 1;
-        }
         sample.mode = self.mode_tag();
         sample.stop_latched = matches!(self.mode, Mode::ProtectiveStop { .. });
         sample
