@@ -147,6 +147,25 @@ impl<D: Device> Rig<D> {
     }
 }
 
+/// The last second of a BWS run: two gait cycles, over which the rope force's swing with the
+/// gait averages out.
+struct BwsLastSecond {
+    mean_support_force: f64,
+    x_d_swing: f64,
+    peak_passive_error: f64,
+}
+
+fn last_second_of_bws(samples: &[EngineSample]) -> BwsLastSecond {
+    let last = &samples[samples.len() - 1000..];
+    let x_d = || last.iter().map(|s| s.bws.x_d);
+    BwsLastSecond {
+        mean_support_force: last.iter().map(|s| s.bws.support_force).sum::<f64>()
+            / last.len() as f64,
+        x_d_swing: x_d().fold(f64::NEG_INFINITY, f64::max) - x_d().fold(f64::INFINITY, f64::min),
+        peak_passive_error: last.iter().map(|s| s.bws.e_p.abs()).fold(0.0, f64::max),
+    }
+}
+
 fn hip_sine(duration_s: f64) -> Limb3Trajectory {
     Limb3Trajectory::named("hip-sine", duration_s).unwrap()
 }
@@ -591,8 +610,8 @@ fn bws_holds_a_ramped_support_force_and_follows_its_pattern() {
     assert_eq!(rig.core.mode(), Mode::Bws);
     // The rope force swings with the gait (the chair's mass accelerates); its mean over the
     // last second, two gait cycles, is the support.
-    let last_second = &rig.samples[rig.samples.len() - 1000..];
-    let mean = last_second.iter().map(|s| s.bws.support_force).sum::<f64>() / 1000.0;
+    let last = last_second_of_bws(&rig.samples);
+    let mean = last.mean_support_force;
     assert!((mean - 300.0).abs() < 5.0, "{mean}");
     let late_error = rig
         .samples
@@ -674,23 +693,13 @@ fn bws_follows_a_recorded_pattern_and_a_share_of_body_weight() {
     rig.send(EngineCommand::SetBwsOptions(options));
     rig.request(Request::StartBws);
     rig.run(5000, true);
-    let last_second = &rig.samples[rig.samples.len() - 1000..];
+    let last = last_second_of_bws(&rig.samples);
     // It moves like the pattern it recorded (amplitude 6 mm) and tracks it to micrometres.
-    let swing = last_second
-        .iter()
-        .map(|s| s.bws.x_d)
-        .fold(f64::NEG_INFINITY, f64::max)
-        - last_second
-            .iter()
-            .map(|s| s.bws.x_d)
-            .fold(f64::INFINITY, f64::min);
+    let swing = last.x_d_swing;
     assert!((swing - 0.012).abs() < 0.001, "{swing}");
-    let worst = last_second
-        .iter()
-        .map(|s| s.bws.e_p.abs())
-        .fold(0.0, f64::max);
+    let worst = last.peak_passive_error;
     assert!(worst < 1e-4, "{worst}");
-    let mean = last_second.iter().map(|s| s.bws.support_force).sum::<f64>() / 1000.0;
+    let mean = last.mean_support_force;
     assert!((mean - 206.0).abs() < 5.0, "{mean}");
 }
 
@@ -785,17 +794,10 @@ fn bws_support_can_change_mid_session_but_its_pattern_cannot() {
         }
     )));
     assert_eq!(rig.stop_event(), None);
-    let last_second = &rig.samples[rig.samples.len() - 1000..];
-    let mean = last_second.iter().map(|s| s.bws.support_force).sum::<f64>() / 1000.0;
+    let last = last_second_of_bws(&rig.samples);
+    let mean = last.mean_support_force;
     assert!((mean - 250.0).abs() < 5.0, "{mean}");
     // Still the healthy-gait amplitude (6 mm), not the patient's pattern.
-    let swing = last_second
-        .iter()
-        .map(|s| s.bws.x_d)
-        .fold(f64::NEG_INFINITY, f64::max)
-        - last_second
-            .iter()
-            .map(|s| s.bws.x_d)
-            .fold(f64::INFINITY, f64::min);
+    let swing = last.x_d_swing;
     assert!((swing - 0.012).abs() < 0.001, "{swing}");
 }
