@@ -33,6 +33,8 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The therapist console and REST API, with the engine on the chosen device profile.
+    Serve(crate::server::ServeArgs),
     /// Rigid-body dynamics of the default limb at one state, as JSON.
     Dynamics(DynamicsArgs),
     /// Closed-loop simulation of one device, as CSV samples or a JSON summary.
@@ -187,6 +189,8 @@ pub struct ExperimentsArgs {
 #[derive(Debug, Error)]
 pub enum CliError {
     #[error(transparent)]
+    Serve(#[from] crate::server::ServeError),
+    #[error(transparent)]
     File(#[from] FileError),
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
@@ -263,6 +267,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Simulate(SimulateCommand::Limb3(args)) => simulate_limb3(&args),
         Command::Bench(BenchCommand::Engine(args)) => bench_engine(&args),
         Command::EmulateBoard(args) => emulate_board(&args),
+        Command::Serve(args) => Ok(crate::server::serve(args)?),
         Command::Experiments(args) => {
             let report = experiments::run_all(&mut std::io::stderr())?;
             print!("{report}");

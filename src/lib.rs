@@ -4,9 +4,12 @@
 //! The layers depend downwards only: `scenario` runs `control` against `device::sim`, which
 //! integrates `model`. `model` and `control` are pure: no I/O, no allocation per step.
 
+pub mod api;
 pub mod cli;
 pub mod control;
 pub mod device;
 pub mod engine;
 pub mod model;
 pub mod scenario;
+pub mod server;
+pub mod store;

@@ -92,7 +92,7 @@ impl<const N: usize> PeakTracker<N> {
 }
 
 /// Per-joint tracking summary of one limb run.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Limb3Metrics {
     pub duration_s: f64,
     pub ise_rad2_s: [f64; 3],

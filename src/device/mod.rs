@@ -70,6 +70,10 @@ pub trait Device: Send {
     }
     /// Clears a latched link fault after the therapist's explicit reset.
     fn reset(&mut self) {}
+    /// The engine entered `mode`. Hardware ignores it; a simulator may act on it (its
+    /// therapist's hand takes hold of the limb for Training). Called on mode changes only,
+    /// never per tick.
+    fn mode_changed(&mut self, _mode: &crate::engine::mode::Mode) {}
 }
 
 /// Fault flags a device reports; zero is healthy.

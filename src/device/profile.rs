@@ -6,8 +6,10 @@ use serde::{Deserialize, Serialize};
 use super::serial::{SerialConfig, SerialError, SerialLimb3Device};
 use super::sim::bws::{BwsSim, BwsSimConfig};
 use super::sim::device::{SimBwsDevice, SimLimb3Device};
+use super::sim::disturbance::DisturbanceSpec;
 use super::sim::limb3::{Limb3Sim, Limb3SimConfig, SimError};
 use super::{Actuation, Device, DeviceError, DeviceHealth, DeviceKind, Reading};
+use crate::control::trajectory::Limb3Trajectory;
 use crate::model::bws::BwsState;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -17,11 +19,55 @@ pub enum DeviceProfile {
     SimLimb3 {
         sim: Box<Limb3SimConfig>,
         start_rad: [f64; 3],
+        /// A simulated therapist who guides the limb along a gait while it trains, so the
+        /// Training workflow can be tried without hardware.
+        #[serde(default)]
+        therapist: Option<SimulatedTherapist>,
     },
     /// The simulated BWS unit.
     SimBws { sim: BwsSimConfig },
     /// The limb robot's board on a serial port.
     SerialLimb3 { serial: SerialConfig },
+}
+
+/// The simulated therapist's hands: springs at the cuffs toward a gait, capped in force.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SimulatedTherapist {
+    pub gait_period_s: f64,
+    /// Share of a normal gait's joint excursions.
+    pub gait_scale: f64,
+    pub stiffness_n_per_m: f64,
+    pub damping_ns_per_m: f64,
+    pub max_force_n: f64,
+}
+
+impl Default for SimulatedTherapist {
+    fn default() -> Self {
+        // As in the engine's Training tests: firm enough to move the back-drivable limb
+        // along the gait, capped where a hand would give.
+        Self {
+            gait_period_s: 4.0,
+            gait_scale: 0.6,
+            stiffness_n_per_m: 400.0,
+            damping_ns_per_m: 10.0,
+            max_force_n: 30.0,
+        }
+    }
+}
+
+/// The therapist's gait goes on far longer than any Training.
+const THERAPIST_HOURS: f64 = 3600.0;
+
+impl DeviceProfile {
+    /// The simulated limb at rest, outstretched, with a simulated therapist.
+    pub fn default_sim_limb3() -> Self {
+        Self::SimLimb3 {
+            sim: Box::default(),
+            start_rad: [0.0; 3],
+            therapist: Some(SimulatedTherapist::default()),
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -37,12 +83,37 @@ pub enum ProfileError {
 impl DeviceProfile {
     pub fn open(&self) -> Result<Box<dyn Device>, ProfileError> {
         Ok(match self {
-            Self::SimLimb3 { sim, start_rad } => Box::new(SimLimb3Device::new(Limb3Sim::new(
+            Self::SimLimb3 {
+                sim,
+                start_rad,
+                therapist: None,
+            } => Box::new(SimLimb3Device::new(Limb3Sim::new(
                 (**sim).clone(),
                 None,
                 *start_rad,
                 [0.0; 3],
             )?)),
+            Self::SimLimb3 {
+                sim,
+                start_rad,
+                therapist: Some(t),
+            } => {
+                let mut config = (**sim).clone();
+                config.disturbances.push(DisturbanceSpec::GuidingHand {
+                    links: [true; 3],
+                    stiffness_n_per_m: t.stiffness_n_per_m,
+                    damping_ns_per_m: t.damping_ns_per_m,
+                    max_force_n: t.max_force_n,
+                    start_s: f64::INFINITY,
+                });
+                let motion = Limb3Trajectory::gait(t.gait_period_s, t.gait_scale, THERAPIST_HOURS);
+                Box::new(SimLimb3Device::with_hand_in_training(Limb3Sim::new(
+                    config,
+                    Some(&motion),
+                    *start_rad,
+                    [0.0; 3],
+                )?))
+            }
             Self::SimBws { sim } => {
                 Box::new(SimBwsDevice::new(BwsSim::new(*sim, BwsState::default())))
             }
@@ -77,6 +148,9 @@ impl Device for Box<dyn Device> {
     fn reset(&mut self) {
         (**self).reset()
     }
+    fn mode_changed(&mut self, mode: &crate::engine::mode::Mode) {
+        (**self).mode_changed(mode)
+    }
 }
 
 #[cfg(test)]
@@ -89,7 +163,9 @@ mod tests {
             DeviceProfile::SimLimb3 {
                 sim: Box::default(),
                 start_rad: [0.1, 0.0, 0.0],
+                therapist: None,
             },
+            DeviceProfile::default_sim_limb3(),
             DeviceProfile::SimBws {
                 sim: BwsSimConfig::default(),
             },
@@ -105,7 +181,8 @@ mod tests {
             panic!("limb reading")
         };
         assert!((r.angle_rad[0] - 0.1).abs() < 1e-4);
-        assert_eq!(profiles[1].open().unwrap().kind(), DeviceKind::Bws);
+        assert_eq!(profiles[1].open().unwrap().kind(), DeviceKind::Limb3);
+        assert_eq!(profiles[2].open().unwrap().kind(), DeviceKind::Bws);
         let missing = DeviceProfile::SerialLimb3 {
             serial: SerialConfig::new("/dev/no-such-board"),
         };

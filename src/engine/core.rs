@@ -148,6 +148,8 @@ pub enum EngineCommand {
     Heartbeat,
     LoadTrajectory(Box<Limb3Trajectory>),
     LoadReference(Box<ReferenceTorque>),
+    /// Runs from here on have no reference torque (`tau_R = 0`): a first, unloaded Run.
+    ClearReference,
     /// The pattern `PassivePattern::Recorded` follows.
     LoadBwsPattern(Box<RecordedPattern>),
     SetRunOptions(RunOptions),
@@ -159,6 +161,9 @@ pub enum EngineCommand {
     },
     /// Calibrate mode: the current pose becomes every joint's zero.
     SetZero,
+    /// The supervisor's limits for the next session: the device's own, narrowed by these
+    /// (a patient's ranges and force limits). Accepted while idle or calibrating.
+    NarrowLimits(SafetyLimits),
 }
 
 /// Heap objects the engine lets go of, sent back to be freed off the real-time thread.
@@ -461,6 +466,11 @@ impl<D: Device> EngineCore<D> {
                     self.discard(Garbage::Reference(old));
                 }
             }
+            EngineCommand::ClearReference => {
+                if let Some(old) = self.reference.take() {
+                    self.discard(Garbage::Reference(old));
+                }
+            }
             EngineCommand::LoadBwsPattern(p) => {
                 if let Some(old) = self.bws_recorded.replace(p) {
                     self.discard(Garbage::BwsPattern(old));
@@ -516,6 +526,16 @@ impl<D: Device> EngineCore<D> {
                 if self.mode == Mode::Calibrate && joint < 3 && speed_rad_per_s.is_finite() {
                     let lim = self.config.jog_speed_max_rad_per_s;
                     self.jog_rad_per_s[joint] = speed_rad_per_s.clamp(-lim, lim);
+                } else {
+                    self.emit(EngineEvent::Refused {
+                        tick: self.tick,
+                        reason: Refusal::NotIdle,
+                    });
+                }
+            }
+            EngineCommand::NarrowLimits(limits) => {
+                if matches!(self.mode, Mode::Idle | Mode::Calibrate) {
+                    self.supervisor = Supervisor::new(self.config.limits.narrowed_by(&limits));
                 } else {
                     self.emit(EngineEvent::Refused {
                         tick: self.tick,
@@ -609,6 +629,7 @@ impl<D: Device> EngineCore<D> {
             }
             _ => {}
         }
+        self.device.mode_changed(&next);
         self.emit(EngineEvent::ModeChanged {
             tick: self.tick,
             from,

@@ -7,11 +7,26 @@ use crate::device::{Actuation, Device, DeviceError, DeviceKind, Reading};
 /// The simulated limb robot as a device.
 pub struct SimLimb3Device {
     sim: Limb3Sim,
+    /// The simulated therapist's hands hold the limb only while the engine trains, as a
+    /// therapist's would (see `Limb3Sim::engage_hands`).
+    hand_follows_training: bool,
 }
 
 impl SimLimb3Device {
     pub fn new(sim: Limb3Sim) -> Self {
-        Self { sim }
+        Self {
+            sim,
+            hand_follows_training: false,
+        }
+    }
+
+    /// A device whose guiding hands take hold when Training starts and let go when it ends.
+    pub fn with_hand_in_training(mut sim: Limb3Sim) -> Self {
+        sim.engage_hands(false);
+        Self {
+            sim,
+            hand_follows_training: true,
+        }
     }
 
     pub fn sim(&self) -> &Limb3Sim {
@@ -26,6 +41,13 @@ impl Device for SimLimb3Device {
 
     fn read(&mut self) -> Result<Reading, DeviceError> {
         Ok(Reading::Limb3(self.sim.sense()))
+    }
+
+    fn mode_changed(&mut self, mode: &crate::engine::mode::Mode) {
+        if self.hand_follows_training {
+            let training = matches!(mode, crate::engine::mode::Mode::Training { .. });
+            self.sim.engage_hands(training);
+        }
     }
 
     fn write(&mut self, actuation: &Actuation, dt: f64) -> Result<(), DeviceError> {

@@ -151,6 +151,13 @@ impl Disturbance {
         }
     }
 
+    /// A guiding hand takes hold at `now_s`, or lets go; other loads are unaffected.
+    pub fn engage_hand(&mut self, engaged: bool, now_s: f64) {
+        if let Self::GuidingHand { start_s, .. } = self {
+            *start_s = if engaged { now_s } else { f64::INFINITY };
+        }
+    }
+
     /// Adds this disturbance's force at each cuff (base frame) at time `t` and state `q, q'`.
     pub fn add_forces(
         &self,

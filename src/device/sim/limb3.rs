@@ -181,6 +181,14 @@ impl Limb3Sim {
         &self.config
     }
 
+    /// Guiding hands take hold now (following their target from its time 0) or let go.
+    pub fn engage_hands(&mut self, engaged: bool) {
+        let now = self.time_s;
+        for d in &mut self.disturbances {
+            d.engage_hand(engaged, now);
+        }
+    }
+
     pub fn time_s(&self) -> f64 {
         self.time_s
     }

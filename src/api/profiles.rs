@@ -1,0 +1,130 @@
+//! Device profiles (admin edits them; everyone reads them).
+
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::Json;
+
+use super::auth::Auth;
+use super::error::{ApiError, ApiResult, ErrorBody};
+use super::extract::{ApiJson, ApiPath, ApiQuery};
+use super::{validate, AppState};
+use crate::device::profile::DeviceProfile;
+use crate::store::profiles::{DeviceProfileInput, DeviceProfileRecord};
+use crate::store::users::Role;
+use crate::store::{Page, PageQuery};
+
+fn check(p: &DeviceProfileInput) -> ApiResult<DeviceProfileInput> {
+    let mut p = p.clone();
+    p.name = validate::name("name", &p.name)?.to_owned();
+    validate::all_finite("zero_offsets_rad", &p.zero_offsets_rad)?;
+    if let DeviceProfile::SerialLimb3 { serial } = &p.connection {
+        if serial.path.trim().is_empty() {
+            return Err(ApiError::invalid(
+                "connection.serial.path",
+                "name the serial port",
+            ));
+        }
+    }
+    Ok(p)
+}
+
+#[utoipa::path(get, path = "/api/device-profiles", tag = "device", params(PageQuery),
+    responses((status = 200, body = Page<DeviceProfileRecord>), (status = 401, body = ErrorBody)))]
+pub async fn list(
+    State(state): State<AppState>,
+    _auth: Auth,
+    ApiQuery(page): ApiQuery<PageQuery>,
+) -> ApiResult<Json<Page<DeviceProfileRecord>>> {
+    Ok(Json(state.store.list_profiles(page).await?))
+}
+
+#[utoipa::path(post, path = "/api/device-profiles", tag = "device", request_body = DeviceProfileInput,
+    responses((status = 201, body = DeviceProfileRecord), (status = 401, body = ErrorBody),
+              (status = 403, body = ErrorBody), (status = 409, body = ErrorBody),
+              (status = 422, body = ErrorBody)))]
+pub async fn create(
+    State(state): State<AppState>,
+    auth: Auth,
+    ApiJson(req): ApiJson<DeviceProfileInput>,
+) -> ApiResult<(StatusCode, Json<DeviceProfileRecord>)> {
+    auth.require(Role::Admin)?;
+    let p = check(&req)?;
+    let profile = state.store.create_profile(&p).await?;
+    state
+        .audit_user(
+            &auth.user,
+            "device_profile.create",
+            Some("device_profile"),
+            Some(profile.id),
+            None,
+        )
+        .await;
+    Ok((StatusCode::CREATED, Json(profile)))
+}
+
+#[utoipa::path(get, path = "/api/device-profiles/{id}", tag = "device", params(("id" = i64, Path)),
+    responses((status = 200, body = DeviceProfileRecord), (status = 401, body = ErrorBody),
+              (status = 404, body = ErrorBody)))]
+pub async fn get(
+    State(state): State<AppState>,
+    _auth: Auth,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<DeviceProfileRecord>> {
+    Ok(Json(state.store.profile(id).await?))
+}
+
+#[utoipa::path(put, path = "/api/device-profiles/{id}", tag = "device", params(("id" = i64, Path)),
+    request_body = DeviceProfileInput,
+    responses((status = 200, body = DeviceProfileRecord), (status = 401, body = ErrorBody),
+              (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
+              (status = 409, body = ErrorBody), (status = 422, body = ErrorBody)))]
+pub async fn replace(
+    State(state): State<AppState>,
+    auth: Auth,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(req): ApiJson<DeviceProfileInput>,
+) -> ApiResult<Json<DeviceProfileRecord>> {
+    auth.require(Role::Admin)?;
+    let p = check(&req)?;
+    if state.device.active_profile().await == Some(id) {
+        return Err(ApiError::conflict(
+            "the engine is driving this profile; switch to another profile first",
+        ));
+    }
+    let profile = state.store.replace_profile(id, &p).await?;
+    state
+        .audit_user(
+            &auth.user,
+            "device_profile.update",
+            Some("device_profile"),
+            Some(id),
+            None,
+        )
+        .await;
+    Ok(Json(profile))
+}
+
+#[utoipa::path(delete, path = "/api/device-profiles/{id}", tag = "device", params(("id" = i64, Path)),
+    responses((status = 204), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+              (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+pub async fn delete(
+    State(state): State<AppState>,
+    auth: Auth,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<StatusCode> {
+    auth.require(Role::Admin)?;
+    if state.device.active_profile().await == Some(id) {
+        return Err(ApiError::conflict("the engine is driving this profile"));
+    }
+    state.store.delete_profile(id).await?;
+    state
+        .audit_user(
+            &auth.user,
+            "device_profile.delete",
+            Some("device_profile"),
+            Some(id),
+            None,
+        )
+        .await;
+    Ok(StatusCode::NO_CONTENT)
+}
