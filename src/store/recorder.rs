@@ -361,8 +361,9 @@ impl Recorder {
             stop_cause: active.stop_cause.clone(),
             metrics: active.metrics.finish(active.start.tracks_reference),
         };
+        // What the session produced is stored before its outcome, which readers take as
+        // the sign that the session is complete.
         let result: Result<Option<i64>, StoreError> = async {
-            self.store.end_session(session_id, &end).await?;
             let mut trajectory_id = None;
             if let (Some(patient_id), Some(table)) =
                 (active.start.patient_id, active.trajectory.finish())
@@ -391,6 +392,7 @@ impl Recorder {
                         .await?;
                 }
             }
+            self.store.end_session(session_id, &end).await?;
             Ok(trajectory_id)
         }
         .await;

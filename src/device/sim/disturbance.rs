@@ -96,8 +96,14 @@ pub enum Disturbance {
         max_force_n: f64,
         start_s: f64,
         target: Box<Limb3Trajectory>,
+        /// Where the hand took hold: the target blends from this pose into the trajectory
+        /// over `HAND_BLEND_S`, as a hand takes a resting limb along without a jerk.
+        from_q: Option<Vector3<f64>>,
     },
 }
+
+/// How long a hand that takes hold mid-run takes to blend into its target.
+const HAND_BLEND_S: f64 = 2.0;
 
 impl Disturbance {
     /// Builds the force-type disturbances (hanging masses are folded into the plant instead).
@@ -147,14 +153,19 @@ impl Disturbance {
                 max_force_n: *max_force_n,
                 start_s: *start_s,
                 target: Box::new(t.clone()),
+                from_q: None,
             }),
         }
     }
 
     /// A guiding hand takes hold at `now_s`, or lets go; other loads are unaffected.
-    pub fn engage_hand(&mut self, engaged: bool, now_s: f64) {
-        if let Self::GuidingHand { start_s, .. } = self {
+    pub fn engage_hand(&mut self, engaged: bool, now_s: f64, q: &Vector3<f64>) {
+        if let Self::GuidingHand {
+            start_s, from_q, ..
+        } = self
+        {
             *start_s = if engaged { now_s } else { f64::INFINITY };
+            *from_q = engaged.then_some(*q);
         }
     }
 
@@ -208,13 +219,24 @@ impl Disturbance {
                 max_force_n,
                 start_s,
                 target,
+                from_q,
             } => {
                 if t < *start_s {
                     return;
                 }
                 let sp = target.setpoint(t - start_s);
-                let q_target = Vector3::from(sp.q);
-                let qd_target = Vector3::from(sp.qd);
+                let mut q_target = Vector3::from(sp.q);
+                let mut qd_target = Vector3::from(sp.qd);
+                let since = t - start_s;
+                if let (Some(from), true) = (from_q, since < HAND_BLEND_S) {
+                    // Smoothstep from the pose taken hold of into the trajectory.
+                    let x = since / HAND_BLEND_S;
+                    let w = x * x * (3.0 - 2.0 * x);
+                    let dw = 6.0 * x * (1.0 - x) / HAND_BLEND_S;
+                    let gap = q_target - *from;
+                    qd_target = w * qd_target + dw * gap;
+                    q_target = from + w * gap;
+                }
                 for (i, cuff) in cuffs.iter().enumerate() {
                     if !links[i] {
                         continue;

@@ -185,7 +185,7 @@ impl Limb3Sim {
     pub fn engage_hands(&mut self, engaged: bool) {
         let now = self.time_s;
         for d in &mut self.disturbances {
-            d.engage_hand(engaged, now);
+            d.engage_hand(engaged, now, &self.q);
         }
     }
 
