@@ -84,8 +84,9 @@ impl Limb3Calibration {
     }
 }
 
-/// How to reach the board.
+/// How to reach the board. Omitted fields take the defaults of [`SerialConfig::new`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct SerialConfig {
     pub path: String,
     pub baud: u32,
@@ -94,6 +95,12 @@ pub struct SerialConfig {
     pub silent_after_ticks: u32,
     /// The board releases its drives when no command arrives for this long.
     pub board_watchdog_ms: u16,
+}
+
+impl Default for SerialConfig {
+    fn default() -> Self {
+        Self::new("")
+    }
 }
 
 impl SerialConfig {
