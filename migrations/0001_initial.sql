@@ -122,15 +122,16 @@ CREATE INDEX sessions_open ON sessions(outcome) WHERE outcome IS NULL;
 
 -- Samples: one row per channel per run of consecutive ticks (up to a second), the values
 -- as little-endian f32. A 10-minute session is 600 rows per channel; a plot reads only the
--- channels it shows.
+-- channels it shows. A rowid table (not WITHOUT ROWID): its 4 kB blobs would overflow the
+-- index b-tree's pages.
 CREATE TABLE sample_chunks (
     session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
     channel    INTEGER NOT NULL,
     start_tick INTEGER NOT NULL,
     len        INTEGER NOT NULL,
     data       BLOB NOT NULL,
-    PRIMARY KEY (session_id, channel, start_tick)
-) WITHOUT ROWID;
+    UNIQUE (session_id, channel, start_tick)
+);
 
 -- Append-only: the triggers refuse edits and deletions.
 CREATE TABLE audit_log (

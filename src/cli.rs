@@ -65,6 +65,18 @@ pub struct EmulateBoardArgs {
 pub enum BenchCommand {
     /// The 1 kHz loop in real time, idle and with the other core loaded.
     Engine(BenchEngineArgs),
+    /// The recorder's sustained ingest and the review queries on a long session.
+    Store(BenchStoreArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchStoreArgs {
+    /// Length of the synthetic 1 kHz limb session, seconds.
+    #[arg(long, default_value_t = 600.0, value_parser = parse_duration)]
+    pub seconds: f64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -191,6 +203,8 @@ pub enum CliError {
     #[error(transparent)]
     Serve(#[from] crate::server::ServeError),
     #[error(transparent)]
+    StoreBench(#[from] crate::store::bench::StoreBenchError),
+    #[error(transparent)]
     File(#[from] FileError),
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
@@ -266,6 +280,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Simulate(SimulateCommand::Bws(args)) => simulate_bws(&args),
         Command::Simulate(SimulateCommand::Limb3(args)) => simulate_limb3(&args),
         Command::Bench(BenchCommand::Engine(args)) => bench_engine(&args),
+        Command::Bench(BenchCommand::Store(args)) => bench_store(&args),
         Command::EmulateBoard(args) => emulate_board(&args),
         Command::Serve(args) => Ok(crate::server::serve(args)?),
         Command::Experiments(args) => {
@@ -422,6 +437,37 @@ fn simulate_limb3(args: &SimulateLimb3Args) -> Result<(), CliError> {
     if args.output.summary {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     }
+    Ok(())
+}
+
+fn bench_store(args: &BenchStoreArgs) -> Result<(), CliError> {
+    eprintln!(
+        "bench store: recording a {} s synthetic limb session, then reading it back...",
+        args.seconds
+    );
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let r = runtime.block_on(crate::store::bench::run(args.seconds))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!("| measure | value |");
+    println!("|---|---|");
+    println!(
+        "| ingest of {:.0} s x {} channels at 1 kHz | {:.2} s ({:.0}x live) |",
+        r.session_s, r.channels, r.ingest_s, r.ingest_times_live
+    );
+    println!("| database size | {:.1} MB |", r.database_mb);
+    println!(
+        "| review: 4 channels, whole session, 2000 min/max buckets (median of 5) | {:.1} ms |",
+        r.review_decimated_ms
+    );
+    println!(
+        "| review: 1 channel, every sample (median of 5) | {:.1} ms |",
+        r.review_full_channel_ms
+    );
     Ok(())
 }
 

@@ -2,6 +2,7 @@
 //! foreign keys on, migrated at open, and the recorder that files the engine's samples.
 
 pub mod audit;
+pub mod bench;
 pub mod channels;
 pub mod error;
 pub mod page;
@@ -42,6 +43,8 @@ impl Store {
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
             .foreign_keys(true)
+            // A checkpointed WAL is cut back to this size rather than kept at its peak.
+            .pragma("journal_size_limit", "67108864")
             .busy_timeout(Duration::from_secs(5));
         let pool = SqlitePoolOptions::new()
             .max_connections(8)
