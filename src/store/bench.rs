@@ -127,14 +127,10 @@ async fn measure(db: &std::path::Path, session_s: f64) -> Result<StoreBench, Sto
         ..Default::default()
     };
     send(RecorderInput::Samples(Arc::from(vec![end]))).await?;
-    loop {
-        match notices.recv().await {
-            Ok(RecorderNotice::SessionEnded { .. }) => break,
-            Ok(RecorderNotice::WriteFailed { error, .. }) => {
-                return Err(StoreBenchError::Other(error))
-            }
-            Err(e) => return Err(StoreBenchError::Other(e.to_string())),
-        }
+    match notices.recv().await {
+        Ok(RecorderNotice::SessionEnded { .. }) => {}
+        Ok(RecorderNotice::WriteFailed { error, .. }) => return Err(StoreBenchError::Other(error)),
+        Err(e) => return Err(StoreBenchError::Other(e.to_string())),
     }
     let ingest = start.elapsed();
     drop(input);
