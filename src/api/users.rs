@@ -119,6 +119,13 @@ pub async fn update(
         .map(|d| validate::name("display_name", d))
         .transpose()?;
     let target = state.store.user(id).await?;
+    if id == auth.user.id
+        && (req.disabled == Some(true) || req.role.is_some_and(|r| r != Role::Admin))
+    {
+        return Err(ApiError::conflict(
+            "you cannot disable or demote yourself; ask another admin",
+        ));
+    }
     let loses_admin = target.role == Role::Admin
         && !target.disabled
         && (req.disabled == Some(true) || req.role.is_some_and(|r| r != Role::Admin));
