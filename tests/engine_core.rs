@@ -801,3 +801,42 @@ fn bws_support_can_change_mid_session_but_its_pattern_cannot() {
     let swing = last.x_d_swing;
     assert!((swing - 0.012).abs() < 0.001, "{swing}");
 }
+
+/// Stopping or pausing the BWS unit mid-stride fades the pattern out instead of jumping to
+/// a still set-point (a jump makes the law's `phi_d` leap and the motor torque trip the
+/// supervisor); resuming fades it back in.
+#[test]
+fn bws_stop_and_pause_mid_stride_fade_the_pattern_without_a_jump() {
+    let sim = BwsSim::new(BwsSimConfig::default(), BwsState::default());
+    let mut rig = Rig::new(SimBwsDevice::new(sim), EngineConfig::default());
+    rig.send(EngineCommand::SetBwsOptions(BwsOptions {
+        support_force_n: 200.0,
+        pattern: PassivePattern::HealthyGait,
+        ..Default::default()
+    }));
+    rig.request(Request::StartBws);
+    rig.run(3100, true);
+    rig.request(Request::Pause);
+    rig.run(2500, true);
+    assert!(matches!(rig.core.mode(), Mode::Paused { .. }));
+    rig.request(Request::Resume);
+    rig.run(3000, true);
+    rig.request(Request::Stop);
+    rig.run(3000, true);
+    assert_eq!(rig.core.mode(), Mode::Idle, "{:?}", rig.events);
+    let limits = EngineConfig::default().limits;
+    let mut worst_step = 0.0f64;
+    for w in rig.samples.windows(2) {
+        // Per-tick change of the set-point: the gait moves at most ~0.08 m/s.
+        worst_step = worst_step.max((w[1].bws.x_d - w[0].bws.x_d).abs());
+        assert!(w[1].bws.m_z.abs() < limits.bws_motor_torque_max_nm);
+    }
+    assert!(
+        worst_step < 2e-4,
+        "set-point jumped {worst_step} m in one tick"
+    );
+    // Still, after the fade-out: held at the middle, tracking within micrometres.
+    let last = rig.samples.last().unwrap();
+    assert_eq!(last.bws.x_d, 0.0);
+    assert!(last.bws.e_p.abs() < 1e-5, "{}", last.bws.e_p);
+}

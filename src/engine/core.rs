@@ -326,6 +326,11 @@ pub struct EngineCore<D: Device> {
     bws_hold_phi: Option<f64>,
     last_bws_phi: f64,
     bws_t_s: f64,
+    /// Pattern time at which the pattern last began to fade in (a start or a resume).
+    bws_fade_in_from_s: f64,
+    /// Pattern time at which the pattern began to fade out (a stop or a pause), while it
+    /// does: leaving the gait mid-stride must not make the set-point jump.
+    bws_fade_out_from_s: Option<f64>,
     last_bws_torque: f64,
     pending_drops: u64,
     drops: DropCounters,
@@ -394,6 +399,8 @@ impl<D: Device> EngineCore<D> {
             bws_hold_phi: None,
             last_bws_phi: 0.0,
             bws_t_s: 0.0,
+            bws_fade_in_from_s: 0.0,
+            bws_fade_out_from_s: None,
             last_bws_torque: 0.0,
             pending_drops: 0,
             drops: DropCounters::default(),
@@ -626,6 +633,16 @@ impl<D: Device> EngineCore<D> {
                     self.bws.reset(self.last_bws_phi);
                 }
                 self.bws_t_s = 0.0;
+            }
+            _ => {}
+        }
+        match (from, next) {
+            (_, Mode::Bws) => {
+                self.bws_fade_in_from_s = self.bws_t_s;
+                self.bws_fade_out_from_s = None;
+            }
+            (Mode::Bws, Mode::Idle | Mode::Paused { .. }) => {
+                self.bws_fade_out_from_s = Some(self.bws_t_s);
             }
             _ => {}
         }
@@ -1063,15 +1080,24 @@ impl<D: Device> EngineCore<D> {
             self.bws_force_n =
                 self.bws_force_ramp
                     .advance(target_force, h, self.config.bws_force_rate_n_per_s);
-            let pattern = match self.mode {
-                Mode::Bws => self.bws_options.pattern,
-                _ => PassivePattern::Hold,
+            let fade_s = self.config.bws_fade_in_s;
+            let fade_in = Envelope::fade_in(self.bws_t_s - self.bws_fade_in_from_s, fade_s);
+            let (pattern, envelope) = match (self.mode, self.bws_fade_out_from_s) {
+                (Mode::Bws, _) => (self.bws_options.pattern, fade_in),
+                (_, Some(from)) if self.bws_t_s - from < fade_s => (
+                    self.bws_options.pattern,
+                    fade_in.times(&Envelope::fade_out(self.bws_t_s - from, fade_s)),
+                ),
+                _ => {
+                    self.bws_fade_out_from_s = None;
+                    (PassivePattern::Hold, Envelope::ONE)
+                }
             };
             let raw = match (pattern, self.bws_recorded.as_deref()) {
                 (PassivePattern::Recorded, Some(r)) => r.setpoint(self.bws_t_s),
                 _ => pattern.setpoint(self.bws_t_s),
             };
-            let sp = faded(raw, self.bws_t_s, self.config.bws_fade_in_s);
+            let sp = envelope.apply(&raw);
             // No torque blend here: the same law runs in Idle and BWS, and it must see its
             // own output. Its inputs change smoothly instead (pattern fade-in, force ramp).
             let out = self.bws.step(&reading.state(), &sp, self.bws_force_n, h);
@@ -1099,7 +1125,7 @@ impl<D: Device> EngineCore<D> {
             } else {
                 0.0
             };
-            if matches!(self.mode, Mode::Bws) {
+            if matches!(self.mode, Mode::Bws) || self.bws_fade_out_from_s.is_some() {
                 self.bws_t_s += h;
             }
             self.last_bws_phi = reading.phi_rad;
@@ -1170,24 +1196,77 @@ fn min_jerk(t: f64, duration: f64) -> (f64, f64) {
 
 /// `w(t) p(t)` for a minimum-jerk fade-in `w` over `duration`, with the product rule up to
 /// the third derivative, which the BWS law needs.
-fn faded(p: PassiveSetpoint, t: f64, duration: f64) -> PassiveSetpoint {
-    if duration <= 0.0 || t >= duration {
-        return p;
+/// A smooth weight on a set-point and its first three time derivatives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Envelope {
+    w: f64,
+    w1: f64,
+    w2: f64,
+    w3: f64,
+}
+
+impl Envelope {
+    const ONE: Self = Self {
+        w: 1.0,
+        w1: 0.0,
+        w2: 0.0,
+        w3: 0.0,
+    };
+
+    /// 0 before `t = 0`, 1 after `duration`, a quintic smoothstep between (so position,
+    /// speed and acceleration of the weighted set-point are continuous).
+    fn fade_in(t: f64, duration: f64) -> Self {
+        if duration <= 0.0 || t >= duration {
+            return Self::ONE;
+        }
+        if t <= 0.0 {
+            return Self {
+                w: 0.0,
+                ..Self::ONE
+            };
+        }
+        let s = t / duration;
+        let d = duration;
+        Self {
+            w: s * s * s * (10.0 - 15.0 * s + 6.0 * s * s),
+            w1: 30.0 * s * s * (1.0 - s) * (1.0 - s) / d,
+            w2: (60.0 * s - 180.0 * s * s + 120.0 * s * s * s) / (d * d),
+            w3: (60.0 - 360.0 * s + 360.0 * s * s) / (d * d * d),
+        }
     }
-    let s = (t / duration).max(0.0);
-    let d = duration;
-    let w = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
-    let w1 = 30.0 * s * s * (1.0 - s) * (1.0 - s) / d;
-    let w2 = (60.0 * s - 180.0 * s * s + 120.0 * s * s * s) / (d * d);
-    let w3 = (60.0 - 360.0 * s + 360.0 * s * s) / (d * d * d);
-    PassiveSetpoint {
-        x_m: w * p.x_m,
-        v_m_per_s: w1 * p.x_m + w * p.v_m_per_s,
-        a_m_per_s2: w2 * p.x_m + 2.0 * w1 * p.v_m_per_s + w * p.a_m_per_s2,
-        jerk_m_per_s3: w3 * p.x_m
-            + 3.0 * w2 * p.v_m_per_s
-            + 3.0 * w1 * p.a_m_per_s2
-            + w * p.jerk_m_per_s3,
+
+    /// The fade-in reversed in time: 1 before `t = 0`, 0 after `duration`.
+    fn fade_out(t: f64, duration: f64) -> Self {
+        let e = Self::fade_in(duration - t, duration);
+        Self {
+            w: e.w,
+            w1: -e.w1,
+            w2: e.w2,
+            w3: -e.w3,
+        }
+    }
+
+    /// The product of two envelopes (Leibniz's rule).
+    fn times(&self, o: &Self) -> Self {
+        Self {
+            w: self.w * o.w,
+            w1: self.w1 * o.w + self.w * o.w1,
+            w2: self.w2 * o.w + 2.0 * self.w1 * o.w1 + self.w * o.w2,
+            w3: self.w3 * o.w + 3.0 * self.w2 * o.w1 + 3.0 * self.w1 * o.w2 + self.w * o.w3,
+        }
+    }
+
+    fn apply(&self, p: &PassiveSetpoint) -> PassiveSetpoint {
+        let Self { w, w1, w2, w3 } = *self;
+        PassiveSetpoint {
+            x_m: w * p.x_m,
+            v_m_per_s: w1 * p.x_m + w * p.v_m_per_s,
+            a_m_per_s2: w2 * p.x_m + 2.0 * w1 * p.v_m_per_s + w * p.a_m_per_s2,
+            jerk_m_per_s3: w3 * p.x_m
+                + 3.0 * w2 * p.v_m_per_s
+                + 3.0 * w1 * p.a_m_per_s2
+                + w * p.jerk_m_per_s3,
+        }
     }
 }
 
@@ -1196,19 +1275,42 @@ mod tests {
     use super::*;
 
     #[test]
-    fn fade_in_derivatives_match_finite_differences() {
+    fn fades_in_and_out_with_derivatives_matching_finite_differences() {
         let pattern = PassivePattern::PatientGait;
-        let f = |t: f64| faded(pattern.setpoint(t), t, 2.0);
+        // In from t = 0, out from t = 1.2 (a stop before the fade-in had finished).
+        let envelope = |t: f64| Envelope::fade_in(t, 2.0).times(&Envelope::fade_out(t - 1.2, 2.0));
+        let f = |t: f64| envelope(t).apply(&pattern.setpoint(t));
         let h = 1e-6;
-        for k in 1..40 {
+        for k in 1..70 {
             let t = 0.05 * f64::from(k);
+            // The jerk of a quintic smoothstep steps where a fade starts or ends.
+            if [1.2, 2.0, 3.2].iter().any(|knot| (t - knot).abs() < 1e-3) {
+                continue;
+            }
             let (lo, mid, hi) = (f(t - h), f(t), f(t + h));
-            assert!(((hi.x_m - lo.x_m) / (2.0 * h) - mid.v_m_per_s).abs() < 1e-6);
+            assert!(
+                ((hi.x_m - lo.x_m) / (2.0 * h) - mid.v_m_per_s).abs() < 1e-6,
+                "{t}"
+            );
             assert!(((hi.v_m_per_s - lo.v_m_per_s) / (2.0 * h) - mid.a_m_per_s2).abs() < 1e-5);
             assert!(((hi.a_m_per_s2 - lo.a_m_per_s2) / (2.0 * h) - mid.jerk_m_per_s3).abs() < 1e-4);
         }
         assert_eq!(f(0.0).v_m_per_s, 0.0);
-        assert_eq!(f(3.0), pattern.setpoint(3.0));
+        assert_eq!(
+            Envelope::fade_in(3.0, 2.0).apply(&pattern.setpoint(3.0)),
+            pattern.setpoint(3.0)
+        );
+        assert_eq!(
+            envelope(3.3),
+            Envelope {
+                w: 0.0,
+                w1: 0.0,
+                w2: 0.0,
+                w3: 0.0
+            }
+        );
+        // Before the fade-out starts, only the fade-in acts.
+        assert_eq!(envelope(1.0), Envelope::fade_in(1.0, 2.0));
     }
 
     #[test]
