@@ -13,3 +13,4 @@ pub mod model;
 pub mod scenario;
 pub mod server;
 pub mod store;
+pub mod telemetry;

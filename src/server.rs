@@ -4,6 +4,7 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
+use axum::serve::ListenerExt;
 use tokio::sync::{broadcast, mpsc};
 
 use crate::api::auth::{hash_password, login_limiter, MIN_PASSWORD_LEN};
@@ -15,6 +16,10 @@ use crate::store::profiles::DeviceProfileInput;
 use crate::store::recorder::Recorder;
 use crate::store::users::Role;
 use crate::store::{PageQuery, Store, StoreError};
+
+/// Per-connection kernel send buffer: about a third of a second of an all-channel 1 kHz
+/// JSON stream.
+const SOCKET_SEND_BUFFER: usize = 256 * 1024;
 
 #[derive(Debug, clap::Args)]
 pub struct ServeArgs {
@@ -117,6 +122,7 @@ async fn run(args: ServeArgs) -> Result<(), ServeError> {
         device: DeviceSlot::new(host, profile.id, profile.name.clone()),
         recorder: recorder_tx,
         notices,
+        device_notices: broadcast::channel(64).0,
         login_limiter: login_limiter(),
         dummy_hash,
     });
@@ -127,6 +133,12 @@ async fn run(args: ServeArgs) -> Result<(), ServeError> {
             source,
         })?;
     let addr = listener.local_addr()?;
+    let listener = listener.tap_io(|tcp| {
+        // Live frames are small and want out at once; a bounded send buffer keeps a stalled
+        // client's backlog (and so its memory) small, so it loses frames, not the server.
+        let _ = tcp.set_nodelay(true);
+        let _ = socket2::SockRef::from(&*tcp).set_send_buffer_size(SOCKET_SEND_BUFFER);
+    });
     println!("rehab-console listening on http://{addr}");
     println!("  database: {}", db.display());
     println!("  device: {} (profile {})", profile.device, profile.name);

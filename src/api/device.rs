@@ -23,6 +23,7 @@ use crate::engine::host::{EngineHost, HostError};
 use crate::engine::mode::{DeviceKind, JointMask, Mode, Request};
 use crate::engine::runtime::EngineStatus;
 use crate::store::patients::Patient;
+use crate::store::profiles::profile_device;
 use crate::store::programmes::{BwsSupport, ProgrammeSettings};
 use crate::store::recorder::{RecorderInput, SessionStart};
 use crate::store::sessions::{NewSession, SessionMode};
@@ -82,6 +83,67 @@ impl DeviceSlot {
             let _ = tokio::task::spawn_blocking(move || drop(host)).await;
         }
     }
+}
+
+/// Changes of the device that every live client hears of.
+#[derive(Clone, Debug, Serialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum DeviceNotice {
+    ClaimChanged {
+        holder: Option<Holder>,
+    },
+    ProfileChanged {
+        profile_id: i64,
+        device: DeviceKind,
+    },
+    SessionStarted {
+        session_id: i64,
+        mode: SessionMode,
+        patient_id: i64,
+        user: String,
+    },
+}
+
+/// A command sent over the live socket, with the same checks as its REST route; returns
+/// the mode after it.
+pub async fn socket_command(state: &AppState, auth: &Auth, command: &str) -> ApiResult<Mode> {
+    let request = match command {
+        "heartbeat" => {
+            let host = require_holder(state, auth).await?;
+            host.send(EngineCommand::Heartbeat)?;
+            return Ok(host.mode());
+        }
+        "estop" => {
+            auth.require(Role::Therapist)?;
+            let host = state.device.host().await?;
+            let mode = host.request(Request::EStop).await?;
+            state
+                .audit_user(&auth.user, "device.estop", Some("device"), None, None)
+                .await;
+            return Ok(mode);
+        }
+        "stop" => Request::Stop,
+        "pause" => Request::Pause,
+        "resume" => Request::Resume,
+        other => {
+            return Err(ApiError::invalid(
+                "command",
+                format!("{other:?}: use heartbeat, stop, estop, pause or resume"),
+            ))
+        }
+    };
+    let host = require_holder(state, auth).await?;
+    let mode = host.request(request).await?;
+    state
+        .audit_user(
+            &auth.user,
+            &format!("device.{command}"),
+            Some("device"),
+            None,
+            None,
+        )
+        .await;
+    Ok(mode)
 }
 
 #[derive(Serialize, ToSchema)]
@@ -166,11 +228,15 @@ pub async fn claim(State(state): State<AppState>, auth: Auth) -> ApiResult<Json<
             }
             Some(_) => {}
             None => {
-                control.holder = Some(Holder {
+                let holder = Holder {
                     user_id: auth.user.id,
                     username: auth.user.username.clone(),
                     since: Millis::now(),
-                })
+                };
+                control.holder = Some(holder.clone());
+                let _ = state.device_notices.send(DeviceNotice::ClaimChanged {
+                    holder: Some(holder),
+                });
             }
         }
     }
@@ -203,6 +269,9 @@ pub async fn release(State(state): State<AppState>, auth: Auth) -> ApiResult<Jso
             return Err(ApiError::conflict("stop the device before releasing it"));
         }
         control.holder = None;
+        let _ = state
+            .device_notices
+            .send(DeviceNotice::ClaimChanged { holder: None });
     }
     state
         .audit_user(&auth.user, "device.release", Some("device"), None, None)
@@ -259,6 +328,10 @@ pub async fn choose_profile(
             *slot = Some(Arc::new(host));
             control.profile_id = Some(profile.id);
             control.profile_name = profile.name.clone();
+            let _ = state.device_notices.send(DeviceNotice::ProfileChanged {
+                profile_id: profile.id,
+                device: profile_device(&profile.connection.0),
+            });
         }
         Err(e) => {
             control.profile_id = None;
@@ -585,6 +658,12 @@ async fn start_session(
             .await;
         return Err(e.into());
     }
+    let _ = state.device_notices.send(DeviceNotice::SessionStarted {
+        session_id,
+        mode: start.mode,
+        patient_id: start.patient.id,
+        user: auth.user.username.clone(),
+    });
     state
         .audit_detail(
             &auth.user,

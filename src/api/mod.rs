@@ -37,6 +37,7 @@ pub struct Shared {
     pub device: device::DeviceSlot,
     pub recorder: mpsc::Sender<RecorderInput>,
     pub notices: broadcast::Sender<RecorderNotice>,
+    pub device_notices: broadcast::Sender<device::DeviceNotice>,
     pub login_limiter: DefaultKeyedRateLimiter<String>,
     /// A real argon2 hash to verify against when the username does not exist.
     pub dummy_hash: String,

@@ -30,6 +30,7 @@ pub const BODY_LIMIT_BYTES: usize = 32 * 1024 * 1024;
         (name = "auth", description = "Log-in, log-out, API tokens"),
         (name = "users"), (name = "patients"), (name = "programmes"),
         (name = "trajectories"), (name = "sessions"), (name = "device"), (name = "audit"),
+        (name = "live", description = "The WebSocket of live frames and events"),
     )
 )]
 struct ApiDoc;
@@ -100,6 +101,7 @@ fn api_routes() -> OpenApiRouter<AppState> {
         .routes(routes!(device::estop))
         .routes(routes!(device::reset))
         .routes(routes!(device::heartbeat))
+        .routes(routes!(crate::telemetry::ws::ws))
 }
 
 /// The OpenAPI document alone (for tests and tools).

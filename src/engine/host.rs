@@ -8,7 +8,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, SystemTime};
 
 use tokio::sync::{broadcast, mpsc, watch};
 
@@ -20,7 +20,7 @@ use crate::device::Device;
 use crate::store::recorder::RecorderInput;
 
 /// How often the pump drains the engine's queues.
-const PUMP_PERIOD: Duration = Duration::from_millis(2);
+pub const PUMP_PERIOD: Duration = Duration::from_millis(2);
 /// How long a request waits for the engine to act on it.
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -38,12 +38,20 @@ pub enum HostError {
     NoTrajectory,
 }
 
+/// Samples as live subscribers get them: with the wall-clock time the pump took them from
+/// the engine (the newest is at most one pump period older than that).
+#[derive(Clone, Debug)]
+pub struct LiveBatch {
+    pub samples: Arc<[EngineSample]>,
+    pub drained_at: SystemTime,
+}
+
 pub struct EngineHost {
     commands: Mutex<rtrb::Producer<EngineCommand>>,
     mode: watch::Receiver<Mode>,
     status: watch::Receiver<EngineStatus>,
     events: broadcast::Sender<EngineEvent>,
-    samples: broadcast::Sender<Arc<[EngineSample]>>,
+    samples: broadcast::Sender<LiveBatch>,
     device: DeviceKind,
     tick_hz: f64,
     running: Arc<AtomicBool>,
@@ -133,7 +141,7 @@ impl EngineHost {
         self.events.subscribe()
     }
 
-    pub fn subscribe_samples(&self) -> broadcast::Receiver<Arc<[EngineSample]>> {
+    pub fn subscribe_samples(&self) -> broadcast::Receiver<LiveBatch> {
         self.samples.subscribe()
     }
 
@@ -211,7 +219,7 @@ fn pump_once(
     mode: &watch::Sender<Mode>,
     status: &watch::Sender<EngineStatus>,
     events: &broadcast::Sender<EngineEvent>,
-    samples: &broadcast::Sender<Arc<[EngineSample]>>,
+    samples: &broadcast::Sender<LiveBatch>,
     recorder: &mpsc::Sender<RecorderInput>,
 ) {
     // Samples first, then events: an event is queued before the sample of its tick, so
@@ -230,7 +238,10 @@ fn pump_once(
     while handle.queues.garbage.pop().is_ok() {}
     if !batch.is_empty() {
         let batch: Arc<[EngineSample]> = batch.into();
-        let _ = samples.send(Arc::clone(&batch));
+        let _ = samples.send(LiveBatch {
+            samples: Arc::clone(&batch),
+            drained_at: SystemTime::now(),
+        });
         let _ = recorder.blocking_send(RecorderInput::Samples(batch));
     }
     status.send_replace(handle.status());

@@ -51,7 +51,8 @@ pub struct SessionStart {
 }
 
 /// What the recorder tells the rest of the server.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
 pub enum RecorderNotice {
     SessionEnded {
         session_id: i64,

@@ -1,0 +1,5 @@
+//! Live telemetry: frames of engine samples to WebSocket clients (`ws`, built by `frame`),
+//! and to the Rerun viewer, live and per session (`rerun`).
+
+pub mod frame;
+pub mod ws;
