@@ -67,6 +67,20 @@ pub enum BenchCommand {
     Engine(BenchEngineArgs),
     /// The recorder's sustained ingest and the review queries on a long session.
     Store(BenchStoreArgs),
+    /// Live WebSocket clients on loopback against a running server: latency, losses, and
+    /// the engine's timing with and without them.
+    Ws(BenchWsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchWsArgs {
+    #[arg(long, default_value_t = 20)]
+    pub clients: usize,
+    /// Seconds per run (two runs: without and with clients).
+    #[arg(long, default_value_t = 10.0, value_parser = parse_duration)]
+    pub seconds: f64,
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -205,6 +219,8 @@ pub enum CliError {
     #[error(transparent)]
     StoreBench(#[from] crate::store::bench::StoreBenchError),
     #[error(transparent)]
+    WsBench(#[from] crate::telemetry::bench::WsBenchError),
+    #[error(transparent)]
     File(#[from] FileError),
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
@@ -281,6 +297,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Simulate(SimulateCommand::Limb3(args)) => simulate_limb3(&args),
         Command::Bench(BenchCommand::Engine(args)) => bench_engine(&args),
         Command::Bench(BenchCommand::Store(args)) => bench_store(&args),
+        Command::Bench(BenchCommand::Ws(args)) => bench_ws(&args),
         Command::EmulateBoard(args) => emulate_board(&args),
         Command::Serve(args) => Ok(crate::server::serve(args)?),
         Command::Experiments(args) => {
@@ -436,6 +453,48 @@ fn simulate_limb3(args: &SimulateLimb3Args) -> Result<(), CliError> {
     }
     if args.output.summary {
         println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(())
+}
+
+fn bench_ws(args: &BenchWsArgs) -> Result<(), CliError> {
+    eprintln!(
+        "bench ws: two server runs of {} s, without and with {} clients...",
+        args.seconds, args.clients
+    );
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let r = runtime.block_on(crate::telemetry::bench::run(args.clients, args.seconds))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!(
+        "{} clients x 60 frames/s x 12 channels, {} s: {} frames, {} dropped, {} ticks lost",
+        r.clients, r.seconds, r.frames, r.dropped_frames, r.lost_ticks
+    );
+    println!(
+        "pump-to-client latency: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (+ at most 2 ms tick-to-pump)",
+        r.latency_p50_ms, r.latency_p99_ms, r.latency_max_ms
+    );
+    println!();
+    println!("| engine | misses | jitter p50 | p99 | p99.9 | max | compute p99 |");
+    println!("|---|---|---|---|---|---|---|");
+    for (label, t) in [
+        ("no clients", &r.engine_without_clients),
+        ("with clients", &r.engine_with_clients),
+    ] {
+        println!(
+            "| {label} | {} of {} | {:.1} us | {:.1} us | {:.1} us | {:.1} us | {:.1} us |",
+            t.deadline_misses,
+            t.ticks,
+            t.jitter.p50_us,
+            t.jitter.p99_us,
+            t.jitter.p999_us,
+            t.jitter.max_us,
+            t.compute.p99_us
+        );
     }
     Ok(())
 }

@@ -21,7 +21,7 @@ pub struct TickTiming {
 }
 
 /// Percentiles of one histogram, microseconds.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct Percentiles {
     pub p50_us: f64,
     pub p99_us: f64,
@@ -30,7 +30,7 @@ pub struct Percentiles {
 }
 
 /// What the engine reports about its timing.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct TimingSummary {
     pub ticks: u64,
     pub deadline_misses: u64,

@@ -1,5 +1,6 @@
 //! Live telemetry: frames of engine samples to WebSocket clients (`ws`, built by `frame`),
 //! and to the Rerun viewer, live and per session (`rerun`).
 
+pub mod bench;
 pub mod frame;
 pub mod ws;
