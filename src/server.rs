@@ -16,6 +16,7 @@ use crate::store::profiles::DeviceProfileInput;
 use crate::store::recorder::Recorder;
 use crate::store::users::Role;
 use crate::store::{PageQuery, Store, StoreError};
+use crate::telemetry::rerun_log::{LiveLogger, LiveTarget};
 
 /// Per-connection kernel send buffer: about a third of a second of an all-channel 1 kHz
 /// JSON stream.
@@ -32,6 +33,13 @@ pub struct ServeArgs {
     /// Device profile to start with, by name (default: the first profile).
     #[arg(long)]
     pub profile: Option<String>,
+    /// Stream the live channels to a Rerun viewer, e.g.
+    /// `rerun+http://127.0.0.1:9876/proxy` (start the viewer first: `rerun`).
+    #[arg(long)]
+    pub rerun_connect: Option<String>,
+    /// Write everything streamed live to this `.rrd` file instead.
+    #[arg(long, conflicts_with = "rerun_connect")]
+    pub rerun_save: Option<PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -146,6 +154,15 @@ async fn run(args: ServeArgs) -> Result<(), ServeError> {
     if let Some(note) = admin_note {
         println!("{note}");
     }
+    let live_target = match (&args.rerun_connect, &args.rerun_save) {
+        (Some(url), _) => Some(LiveTarget::Connect(url.clone())),
+        (None, Some(path)) => Some(LiveTarget::Save(path.clone())),
+        _ => None,
+    };
+    if let Some(target) = live_target {
+        println!("  live Rerun logging: {target:?}");
+        tokio::spawn(feed_rerun(state.clone(), target));
+    }
     let app = crate::api::router(state.clone());
     axum::serve(listener, app)
         .with_graceful_shutdown(shutdown_signal())
@@ -155,6 +172,39 @@ async fn run(args: ServeArgs) -> Result<(), ServeError> {
     drop(state);
     let _ = recorder.await;
     Ok(())
+}
+
+/// Feeds the live Rerun logger from whichever engine runs (a profile switch starts a new
+/// engine, and a new logger for its device).
+async fn feed_rerun(state: AppState, target: LiveTarget) {
+    loop {
+        let Ok(host) = state.device.host().await else {
+            return;
+        };
+        let logger = match LiveLogger::start(&target, host.device()) {
+            Ok(l) => l,
+            Err(e) => {
+                tracing::error!("live Rerun logging is off: {e}");
+                return;
+            }
+        };
+        let mut samples = host.subscribe_samples();
+        drop(host);
+        loop {
+            match samples.recv().await {
+                Ok(batch) => {
+                    // A full queue drops the batch: the viewer is for watching.
+                    let _ = logger.offer(batch);
+                }
+                Err(broadcast::error::RecvError::Lagged(_)) => {}
+                Err(broadcast::error::RecvError::Closed) => break,
+            }
+        }
+        if matches!(target, LiveTarget::Save(_)) {
+            // One file holds one engine's run.
+            return;
+        }
+    }
 }
 
 async fn shutdown_signal() {

@@ -84,6 +84,7 @@ fn api_routes() -> OpenApiRouter<AppState> {
         .routes(routes!(sessions::set_notes))
         .routes(routes!(sessions::samples))
         .routes(routes!(sessions::export_csv))
+        .routes(routes!(sessions::recording))
         .routes(routes!(audit::list))
         .routes(routes!(device::status))
         .routes(routes!(device::claim))

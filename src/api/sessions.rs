@@ -297,3 +297,63 @@ fn window_csv(w: &SampleWindow) -> Vec<u8> {
     }
     out.into_bytes()
 }
+
+/// The session as a Rerun recording (`.rrd`): every stored channel on the `tick` and `time`
+/// timelines, and the device's pose. Open it with `rerun session-N.rrd`.
+#[utoipa::path(get, path = "/api/sessions/{id}/recording.rrd", tag = "sessions",
+    params(("id" = i64, Path)),
+    responses((status = 200, body = Vec<u8>, content_type = "application/octet-stream"),
+              (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)))]
+pub async fn recording(
+    State(state): State<AppState>,
+    auth: Auth,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Response> {
+    let session = state.store.session(id).await?;
+    let device = match session.device.as_str() {
+        "bws" => crate::engine::mode::DeviceKind::Bws,
+        _ => crate::engine::mode::DeviceKind::Limb3,
+    };
+    let channels: Vec<(usize, String)> = session.channels.0.iter().cloned().enumerate().collect();
+    let first = session.first_tick_u64();
+    let window = state
+        .store
+        .sample_window(&WindowQuery {
+            session_id: id,
+            channels: &channels,
+            first_tick: first,
+            tick_hz: session.tick_hz,
+            from_tick: first,
+            to_tick: first
+                + session.sample_count.max(0) as u64
+                + session.dropped_samples.max(0) as u64,
+            max_points: None,
+        })
+        .await?;
+    let bytes = tokio::task::spawn_blocking(move || {
+        crate::telemetry::rerun_log::session_recording(id, device, first, &window)
+    })
+    .await
+    .map_err(|e| ApiError::internal(e.to_string()))?
+    .map_err(|e| ApiError::internal(e.to_string()))?;
+    state
+        .audit_user(
+            &auth.user,
+            "session.export_rrd",
+            Some("session"),
+            Some(id),
+            session.patient_id,
+        )
+        .await;
+    Ok((
+        [
+            (header::CONTENT_TYPE, "application/octet-stream".to_owned()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"session-{id}.rrd\""),
+            ),
+        ],
+        bytes,
+    )
+        .into_response())
+}

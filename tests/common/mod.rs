@@ -26,9 +26,14 @@ pub struct Server {
 
 impl Server {
     pub fn start() -> Self {
+        Self::start_with(&[])
+    }
+
+    /// A server with extra `serve` arguments.
+    pub fn start_with(extra: &[&str]) -> Self {
         let turn = ONE_SERVER.lock().unwrap_or_else(|e| e.into_inner());
         let dir = tempfile::tempdir().unwrap();
-        let (child, base) = spawn(dir.path());
+        let (child, base) = spawn(dir.path(), extra);
         Self {
             child: Some(child),
             base,
@@ -45,10 +50,20 @@ impl Server {
         }
     }
 
+    /// Stops the server as an operator would (SIGTERM) and waits for it to exit.
+    pub fn stop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = Command::new("kill")
+                .args(["-TERM", &c.id().to_string()])
+                .status();
+            let _ = c.wait();
+        }
+    }
+
     /// Starts the server again on the same database.
     pub fn restart(&mut self) {
         self.kill();
-        let (child, base) = spawn(self.dir.path());
+        let (child, base) = spawn(self.dir.path(), &[]);
         self.child = Some(child);
         self.base = base;
     }
@@ -105,10 +120,11 @@ impl Drop for Server {
     }
 }
 
-fn spawn(dir: &Path) -> (Child, String) {
+fn spawn(dir: &Path, extra: &[&str]) -> (Child, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_rehab-console"))
         .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
         .arg(dir)
+        .args(extra)
         .env("REHAB_ADMIN_PASSWORD", ADMIN_PASSWORD)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
@@ -269,4 +285,22 @@ pub async fn new_patient(client: &Client, identifier: &str) -> i64 {
         .await;
     assert_eq!(status, 201, "{body}");
     body["id"].as_i64().unwrap()
+}
+
+/// Whether an external tool a test needs is here. Without it the test is skipped with a
+/// notice, unless `REHAB_REQUIRE_ALL_TOOLS` is set (as `.ci/run` does), where it fails.
+pub fn tool_available(check: &mut Command, install_hint: &str) -> bool {
+    let ok = check
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        assert!(
+            std::env::var_os("REHAB_REQUIRE_ALL_TOOLS").is_none(),
+            "missing tool: {install_hint}"
+        );
+        eprintln!("SKIPPED: this test needs {install_hint}");
+    }
+    ok
 }

@@ -1,0 +1,96 @@
+//! Rerun recordings: a session's `.rrd` from the API and the live file of a running
+//! server, read back by rerun-sdk (an independent reader of the format) and compared value
+//! for value with the stored samples.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::process::Command;
+use std::time::Duration;
+
+use common::{new_patient, tool_available, Server};
+use serde_json::json;
+
+const CHECKER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/check_rrd.py");
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn session_and_live_recordings_read_back_equal_to_the_stored_samples() {
+    if !tool_available(
+        Command::new("python3").args(["-c", "import rerun, numpy"]),
+        "rerun-sdk for Python: pip install rerun-sdk==0.24.1",
+    ) {
+        return;
+    }
+    let live = tempfile::tempdir().unwrap();
+    let live_rrd = live.path().join("live.rrd");
+    let mut server = Server::start_with(&["--rerun-save", live_rrd.to_str().unwrap()]);
+    let admin = server.admin().await;
+    let patient = new_patient(&admin, "RR-1").await;
+    admin.post_empty("/api/device/claim").await;
+    let alive = admin.keep_alive();
+    let (status, body) = admin
+        .post("/api/device/training", json!({"patient_id": patient}))
+        .await;
+    assert_eq!(status, 201, "{body}");
+    let id = body["session_id"].as_i64().unwrap();
+    admin
+        .wait_for(
+            &format!("/api/sessions/{id}"),
+            Duration::from_secs(20),
+            |s| s["sample_count"].as_i64().unwrap() >= 1500,
+        )
+        .await;
+    admin.post_empty("/api/device/stop").await;
+    drop(alive);
+    let session = admin
+        .wait_for(
+            &format!("/api/sessions/{id}"),
+            Duration::from_secs(5),
+            |s| !s["outcome"].is_null(),
+        )
+        .await;
+
+    let response = admin
+        .http
+        .get(server.url(&format!("/api/sessions/{id}/recording.rrd")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(response.status(), 200);
+    let rrd = response.bytes().await.unwrap();
+    let (status, samples) = admin.get(&format!("/api/sessions/{id}/samples")).await;
+    assert_eq!(status, 200);
+    assert_eq!(
+        samples["t_s"].as_array().unwrap().len() as i64,
+        session["sample_count"].as_i64().unwrap()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let rrd_path = dir.path().join("session.rrd");
+    let samples_path = dir.path().join("samples.json");
+    std::fs::write(&rrd_path, &rrd).unwrap();
+    std::fs::write(&samples_path, samples.to_string()).unwrap();
+    let check = Command::new("python3")
+        .arg(CHECKER)
+        .arg("session")
+        .arg(&rrd_path)
+        .arg(&samples_path)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&check.stdout).to_string()
+        + &String::from_utf8_lossy(&check.stderr);
+    assert!(check.status.success(), "{said}");
+    println!("{said}");
+
+    // The live file: everything the server streamed while it ran.
+    server.stop();
+    let check = Command::new("python3")
+        .arg(CHECKER)
+        .args(["live", live_rrd.to_str().unwrap(), "limb3/knee/q", "1500"])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&check.stdout).to_string()
+        + &String::from_utf8_lossy(&check.stderr);
+    assert!(check.status.success(), "{said}");
+    println!("{said}");
+}
