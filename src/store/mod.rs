@@ -57,4 +57,21 @@ impl Store {
     pub fn pool(&self) -> &SqlitePool {
         &self.pool
     }
+
+    /// Deletes the row `id` of `table` (a name from this module, never from a request).
+    async fn delete_by_id(
+        &self,
+        table: &'static str,
+        id: i64,
+        what: &'static str,
+    ) -> Result<(), StoreError> {
+        let done = sqlx::query(&format!("DELETE FROM {table} WHERE id = ?"))
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        if done.rows_affected() == 0 {
+            return Err(StoreError::NotFound { what });
+        }
+        Ok(())
+    }
 }

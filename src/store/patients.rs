@@ -196,13 +196,6 @@ impl Store {
     }
 
     pub async fn delete_patient(&self, id: i64) -> Result<(), StoreError> {
-        let done = sqlx::query("DELETE FROM patients WHERE id = ?")
-            .bind(id)
-            .execute(self.pool())
-            .await?;
-        if done.rows_affected() == 0 {
-            return Err(StoreError::NotFound { what: "patient" });
-        }
-        Ok(())
+        self.delete_by_id("patients", id, "patient").await
     }
 }

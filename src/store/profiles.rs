@@ -143,15 +143,7 @@ impl Store {
     }
 
     pub async fn delete_profile(&self, id: i64) -> Result<(), StoreError> {
-        let done = sqlx::query("DELETE FROM device_profiles WHERE id = ?")
-            .bind(id)
-            .execute(self.pool())
-            .await?;
-        if done.rows_affected() == 0 {
-            return Err(StoreError::NotFound {
-                what: "device profile",
-            });
-        }
-        Ok(())
+        self.delete_by_id("device_profiles", id, "device profile")
+            .await
     }
 }

@@ -173,13 +173,6 @@ impl Store {
     }
 
     pub async fn delete_programme(&self, id: i64) -> Result<(), StoreError> {
-        let done = sqlx::query("DELETE FROM programmes WHERE id = ?")
-            .bind(id)
-            .execute(self.pool())
-            .await?;
-        if done.rows_affected() == 0 {
-            return Err(StoreError::NotFound { what: "programme" });
-        }
-        Ok(())
+        self.delete_by_id("programmes", id, "programme").await
     }
 }

@@ -164,14 +164,7 @@ impl Store {
     }
 
     pub async fn delete_trajectory(&self, id: i64) -> Result<(), StoreError> {
-        let done = sqlx::query("DELETE FROM trajectories WHERE id = ?")
-            .bind(id)
-            .execute(self.pool())
-            .await?;
-        if done.rows_affected() == 0 {
-            return Err(StoreError::NotFound { what: "trajectory" });
-        }
-        Ok(())
+        self.delete_by_id("trajectories", id, "trajectory").await
     }
 
     pub async fn save_reference(
