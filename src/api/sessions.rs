@@ -330,8 +330,9 @@ pub async fn recording(
             max_points: None,
         })
         .await?;
+    let started_unix_s = session.started_at.0 as f64 / 1000.0;
     let bytes = tokio::task::spawn_blocking(move || {
-        crate::telemetry::rerun_log::session_recording(id, device, first, &window)
+        crate::telemetry::rerun_log::session_recording(id, device, first, started_unix_s, &window)
     })
     .await
     .map_err(|e| ApiError::internal(e.to_string()))?

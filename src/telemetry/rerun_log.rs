@@ -1,7 +1,8 @@
 //! Rerun: a session's stored samples as an `.rrd` recording, and a live logger that sends
 //! the engine's samples to a viewer (or a file) from its own thread, batched, so Rerun never
 //! slows the engine. Entity paths are the channel names (`/limb3/knee/q`,
-//! `/bws/support_force`); timelines are `tick` (engine ticks) and `time` (seconds). The
+//! `/bws/support_force`); timelines are `tick` (engine ticks), `time` (engine seconds) and
+//! `wall_time` (the clock on the wall, for matching notes and video). The
 //! limb's pose is drawn as its three links with joint points, the BWS unit as its rope and
 //! chair.
 
@@ -54,6 +55,7 @@ pub fn session_recording(
     session_id: i64,
     device: DeviceKind,
     first_tick: u64,
+    started_unix_s: f64,
     window: &SampleWindow,
 ) -> Result<Vec<u8>, RerunError> {
     let (rec, storage) = RecordingStreamBuilder::new(APPLICATION_ID)
@@ -68,6 +70,10 @@ pub fn session_recording(
         [
             TimeColumn::new_sequence("tick", ticks.iter().copied()),
             TimeColumn::new_duration_secs("time", window.t_s.iter().copied()),
+            TimeColumn::new_timestamp_secs_since_epoch(
+                "wall_time",
+                window.t_s.iter().map(|t| started_unix_s + t),
+            ),
         ]
     };
     for series in &window.series {
@@ -82,7 +88,7 @@ pub fn session_recording(
                 .columns_of_unit_batches()?,
         )?;
     }
-    draw_session_poses(&rec, device, window)?;
+    draw_session_poses(&rec, device, window, &ticks, started_unix_s)?;
     rec.flush_blocking();
     storage
         .drain_as_bytes()
@@ -97,10 +103,18 @@ fn column<'a>(window: &'a SampleWindow, name: &str) -> Option<&'a [f32]> {
         .and_then(|s| s.values.as_deref())
 }
 
+fn set_session_time(rec: &RecordingStream, tick: i64, t_s: f64, started_unix_s: f64) {
+    rec.set_time_sequence("tick", tick);
+    rec.set_duration_secs("time", t_s);
+    rec.set_timestamp_secs_since_epoch("wall_time", started_unix_s + t_s);
+}
+
 fn draw_session_poses(
     rec: &RecordingStream,
     device: DeviceKind,
     window: &SampleWindow,
+    ticks: &[i64],
+    started_unix_s: f64,
 ) -> Result<(), RerunError> {
     let every = (1000.0 / POSE_HZ) as usize;
     match device {
@@ -114,7 +128,7 @@ fn draw_session_poses(
             };
             let limb = Limb3::new(Limb3Params::default());
             for i in (0..window.t_s.len()).step_by(every) {
-                rec.set_duration_secs("time", window.t_s[i]);
+                set_session_time(rec, ticks[i], window.t_s[i], started_unix_s);
                 let q = [f64::from(hip[i]), f64::from(knee[i]), f64::from(ankle[i])];
                 log_limb_pose(rec, &limb, q)?;
             }
@@ -124,7 +138,7 @@ fn draw_session_poses(
                 return Ok(());
             };
             for i in (0..window.t_s.len()).step_by(every) {
-                rec.set_duration_secs("time", window.t_s[i]);
+                set_session_time(rec, ticks[i], window.t_s[i], started_unix_s);
                 log_bws_pose(rec, f64::from(x[i]))?;
             }
         }
@@ -196,6 +210,9 @@ fn live_loop(rec: RecordingStream, device: DeviceKind, batches: std_mpsc::Receiv
     let chans = channels::of_device(device);
     let limb = Limb3::new(Limb3Params::default());
     let mut pending: Vec<EngineSample> = Vec::new();
+    // Wall-clock time of each pending sample: its batch's drain time, less a tick per
+    // sample that came after it in the batch.
+    let mut wall: Vec<f64> = Vec::new();
     let mut last_pose_tick = 0u64;
     let tick_hz = 1000.0;
     let mut open = true;
@@ -205,7 +222,16 @@ fn live_loop(rec: RecordingStream, device: DeviceKind, batches: std_mpsc::Receiv
         loop {
             let left = deadline.saturating_duration_since(std::time::Instant::now());
             match batches.recv_timeout(left) {
-                Ok(batch) => pending.extend(batch.samples.iter().copied()),
+                Ok(batch) => {
+                    let drained = batch
+                        .drained_at
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map(|d| d.as_secs_f64())
+                        .unwrap_or(0.0);
+                    let n = batch.samples.len();
+                    wall.extend((0..n).map(|i| drained - (n - 1 - i) as f64 / tick_hz));
+                    pending.extend(batch.samples.iter().copied());
+                }
                 Err(std_mpsc::RecvTimeoutError::Timeout) => break,
                 Err(std_mpsc::RecvTimeoutError::Disconnected) => {
                     open = false;
@@ -233,18 +259,20 @@ fn live_loop(rec: RecordingStream, device: DeviceKind, batches: std_mpsc::Receiv
             let indexes = [
                 TimeColumn::new_sequence("tick", ticks.iter().copied()),
                 TimeColumn::new_duration_secs("time", times.iter().copied()),
+                TimeColumn::new_timestamp_secs_since_epoch("wall_time", wall.iter().copied()),
             ];
             if let Err(e) = rec.send_columns(entity(c.name), indexes, columns) {
                 tracing::warn!("rerun: {e}");
             }
         }
-        for s in &pending {
+        for (s, wall_s) in pending.iter().zip(&wall) {
             if s.tick < last_pose_tick + (tick_hz / POSE_HZ) as u64 {
                 continue;
             }
             last_pose_tick = s.tick;
             rec.set_time_sequence("tick", s.tick as i64);
             rec.set_duration_secs("time", s.tick as f64 / tick_hz);
+            rec.set_timestamp_secs_since_epoch("wall_time", *wall_s);
             let drawn = match device {
                 DeviceKind::Limb3 => log_limb_pose(&rec, &limb, s.limb.q),
                 DeviceKind::Bws => log_bws_pose(&rec, s.bws.x),
@@ -254,6 +282,7 @@ fn live_loop(rec: RecordingStream, device: DeviceKind, batches: std_mpsc::Receiv
             }
         }
         pending.clear();
+        wall.clear();
     }
     rec.flush_blocking();
 }
