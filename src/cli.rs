@@ -33,6 +33,7 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    #[cfg(feature = "server")]
     /// The therapist console and REST API, with the engine on the chosen device profile.
     Serve(crate::server::ServeArgs),
     /// Rigid-body dynamics of the default limb at one state, as JSON.
@@ -65,14 +66,17 @@ pub struct EmulateBoardArgs {
 pub enum BenchCommand {
     /// The 1 kHz loop in real time, idle and with the other core loaded.
     Engine(BenchEngineArgs),
+    #[cfg(feature = "server")]
     /// The recorder's sustained ingest and the review queries on a long session.
     Store(BenchStoreArgs),
+    #[cfg(feature = "server")]
     /// Live WebSocket clients on loopback against a running server: latency, losses, and
     /// the engine's timing with and without them.
     Ws(BenchWsArgs),
 }
 
 #[derive(Debug, Args)]
+#[cfg(feature = "server")]
 pub struct BenchWsArgs {
     #[arg(long, default_value_t = 20)]
     pub clients: usize,
@@ -84,6 +88,7 @@ pub struct BenchWsArgs {
 }
 
 #[derive(Debug, Args)]
+#[cfg(feature = "server")]
 pub struct BenchStoreArgs {
     /// Length of the synthetic 1 kHz limb session, seconds.
     #[arg(long, default_value_t = 600.0, value_parser = parse_duration)]
@@ -214,10 +219,13 @@ pub struct ExperimentsArgs {
 
 #[derive(Debug, Error)]
 pub enum CliError {
+    #[cfg(feature = "server")]
     #[error(transparent)]
     Serve(#[from] crate::server::ServeError),
+    #[cfg(feature = "server")]
     #[error(transparent)]
     StoreBench(#[from] crate::store::bench::StoreBenchError),
+    #[cfg(feature = "server")]
     #[error(transparent)]
     WsBench(#[from] crate::telemetry::bench::WsBenchError),
     #[error(transparent)]
@@ -296,9 +304,12 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Simulate(SimulateCommand::Bws(args)) => simulate_bws(&args),
         Command::Simulate(SimulateCommand::Limb3(args)) => simulate_limb3(&args),
         Command::Bench(BenchCommand::Engine(args)) => bench_engine(&args),
+        #[cfg(feature = "server")]
         Command::Bench(BenchCommand::Store(args)) => bench_store(&args),
+        #[cfg(feature = "server")]
         Command::Bench(BenchCommand::Ws(args)) => bench_ws(&args),
         Command::EmulateBoard(args) => emulate_board(&args),
+        #[cfg(feature = "server")]
         Command::Serve(args) => Ok(crate::server::serve(args)?),
         Command::Experiments(args) => {
             let report = experiments::run_all(&mut std::io::stderr())?;
@@ -457,6 +468,7 @@ fn simulate_limb3(args: &SimulateLimb3Args) -> Result<(), CliError> {
     Ok(())
 }
 
+#[cfg(feature = "server")]
 fn bench_ws(args: &BenchWsArgs) -> Result<(), CliError> {
     eprintln!(
         "bench ws: two server runs of {} s, without and with {} clients...",
@@ -499,6 +511,7 @@ fn bench_ws(args: &BenchWsArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+#[cfg(feature = "server")]
 fn bench_store(args: &BenchStoreArgs) -> Result<(), CliError> {
     eprintln!(
         "bench store: recording a {} s synthetic limb session, then reading it back...",

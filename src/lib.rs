@@ -4,6 +4,7 @@
 //! The layers depend downwards only: `scenario` runs `control` against `device::sim`, which
 //! integrates `model`. `model` and `control` are pure: no I/O, no allocation per step.
 
+#[cfg(feature = "server")]
 pub mod api;
 pub mod cli;
 pub mod control;
@@ -11,6 +12,9 @@ pub mod device;
 pub mod engine;
 pub mod model;
 pub mod scenario;
+#[cfg(feature = "server")]
 pub mod server;
+#[cfg(feature = "server")]
 pub mod store;
+#[cfg(feature = "server")]
 pub mod telemetry;

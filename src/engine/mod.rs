@@ -6,6 +6,7 @@
 pub mod bench;
 pub mod clock;
 pub mod core;
+#[cfg(feature = "server")]
 pub mod host;
 pub mod mode;
 pub mod recording;
