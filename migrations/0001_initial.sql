@@ -54,6 +54,8 @@ CREATE TABLE device_profiles (
     -- The device::profile::DeviceProfile document: simulated or a serial port.
     connection  TEXT NOT NULL,
     zero_offsets TEXT NOT NULL,
+    -- Device-level gains: the joint hold/jog PD, the BWS law's Table 2 gains.
+    gains       TEXT NOT NULL,
     created_at  INTEGER NOT NULL,
     updated_at  INTEGER NOT NULL
 );

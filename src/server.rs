@@ -112,16 +112,12 @@ async fn run(args: ServeArgs) -> Result<(), ServeError> {
     let (recorder_tx, recorder_rx) = mpsc::channel(1024);
     let (notices, _) = broadcast::channel(64);
     let recorder = tokio::spawn(Recorder::new(store.clone(), notices.clone()).run(recorder_rx));
-    let host = start_host(
-        &profile.connection.0,
-        profile.zero_offsets_rad.0,
-        recorder_tx.clone(),
-    )
-    .await
-    .map_err(|reason| ServeError::Device {
-        name: profile.name.clone(),
-        reason,
-    })?;
+    let host = start_host(profile, recorder_tx.clone())
+        .await
+        .map_err(|reason| ServeError::Device {
+            name: profile.name.clone(),
+            reason,
+        })?;
     let dummy_hash = hash_password("not a password of anyone".into())
         .await
         .map_err(|e| ServeError::Other(e.message))?;
@@ -278,6 +274,7 @@ async fn seed_profiles(store: &Store) -> Result<(), ServeError> {
                 name: name.into(),
                 connection,
                 zero_offsets_rad: [0.0; 3],
+                gains: Default::default(),
             })
             .await?;
     }

@@ -238,6 +238,20 @@ async fn patients_programmes_trajectories_and_profiles() {
         .await;
     assert_eq!(status, 201, "{body}");
     assert_eq!(body["device"], "limb3");
+    // Device gains default to the engine's and are validated like a programme's.
+    assert_eq!(body["gains"]["hold_kp"][0], 150.0);
+    let (status, body) = admin
+        .post(
+            "/api/device-profiles",
+            json!({"name": "bad gains", "connection": {"kind": "sim_bws", "sim": {}},
+                   "gains": {"hold_kp": [-1.0, 60.0, 10.0]}}),
+        )
+        .await;
+    assert_eq!(
+        (status, error_of(&body).0.as_str()),
+        (422, "gains.hold_kp[0]"),
+        "{body}"
+    );
     let (status, body) = admin
         .put(
             "/api/device-profiles/1",

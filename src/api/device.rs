@@ -23,7 +23,7 @@ use crate::engine::host::{EngineHost, HostError};
 use crate::engine::mode::{DeviceKind, JointMask, Mode, Request};
 use crate::engine::runtime::EngineStatus;
 use crate::store::patients::Patient;
-use crate::store::profiles::profile_device;
+use crate::store::profiles::{profile_device, DeviceProfileRecord};
 use crate::store::programmes::{BwsSupport, ProgrammeSettings};
 use crate::store::recorder::{RecorderInput, SessionStart};
 use crate::store::sessions::{NewSession, SessionMode};
@@ -316,12 +316,7 @@ pub async fn choose_profile(
     if let Some(old) = slot.take() {
         let _ = tokio::task::spawn_blocking(move || drop(old)).await;
     }
-    let started = start_host(
-        &profile.connection.0,
-        profile.zero_offsets_rad.0,
-        state.recorder.clone(),
-    )
-    .await;
+    let started = start_host(&profile, state.recorder.clone()).await;
     let mut control = state.device.control.lock().await;
     match started {
         Ok(host) => {
@@ -359,17 +354,16 @@ pub async fn choose_profile(
 /// Opens a profile's device and starts its engine, off the async threads (opening a
 /// serial port waits for the board).
 pub async fn start_host(
-    profile: &crate::device::profile::DeviceProfile,
-    zero_offsets_rad: [f64; 3],
+    profile: &DeviceProfileRecord,
     recorder: tokio::sync::mpsc::Sender<RecorderInput>,
 ) -> Result<EngineHost, String> {
-    let profile = profile.clone();
+    let connection = profile.connection.0.clone();
+    let config = profile.gains.0.applied_to(EngineConfig {
+        zero_offsets_rad: profile.zero_offsets_rad.0,
+        ..EngineConfig::default()
+    });
     tokio::task::spawn_blocking(move || {
-        let device = profile.open().map_err(|e| e.to_string())?;
-        let config = EngineConfig {
-            zero_offsets_rad,
-            ..EngineConfig::default()
-        };
+        let device = connection.open().map_err(|e| e.to_string())?;
         EngineHost::start(device, config, recorder).map_err(|e| e.to_string())
     })
     .await

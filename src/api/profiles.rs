@@ -17,6 +17,8 @@ fn check(p: &DeviceProfileInput) -> ApiResult<DeviceProfileInput> {
     let mut p = p.clone();
     p.name = validate::name("name", &p.name)?.to_owned();
     validate::all_finite("zero_offsets_rad", &p.zero_offsets_rad)?;
+    let gains = serde_json::to_value(p.gains).map_err(|e| ApiError::internal(e.to_string()))?;
+    super::programmes::check_gains("gains", &gains)?;
     if let DeviceProfile::SerialLimb3 { serial } = &p.connection {
         if serial.path.trim().is_empty() {
             return Err(ApiError::invalid(

@@ -20,6 +20,46 @@ pub struct DeviceProfileInput {
     /// Encoder zero offsets from the last calibration, rad.
     #[serde(default)]
     pub zero_offsets_rad: [f64; 3],
+    /// Omitted gains take the engine's defaults.
+    #[serde(default)]
+    pub gains: DeviceGains,
+}
+
+/// The gains that belong to a device rather than to an exercise.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct DeviceGains {
+    /// Joint hold and jog: gravity-compensated PD, N m/rad.
+    pub hold_kp: [f64; 3],
+    /// N m s/rad.
+    pub hold_kd: [f64; 3],
+    /// The BWS law's Table 2 gains: `{"lambda_a", "lambda_p", "k_a", "k_p"}`.
+    #[schema(value_type = Object)]
+    pub bws: crate::control::bws::BwsGains,
+}
+
+impl Default for DeviceGains {
+    fn default() -> Self {
+        let e = crate::engine::core::EngineConfig::default();
+        Self {
+            hold_kp: e.hold_kp,
+            hold_kd: e.hold_kd,
+            bws: e.bws_gains,
+        }
+    }
+}
+
+impl DeviceGains {
+    /// The engine's configuration with these gains.
+    pub fn applied_to(
+        &self,
+        mut config: crate::engine::core::EngineConfig,
+    ) -> crate::engine::core::EngineConfig {
+        config.hold_kp = self.hold_kp;
+        config.hold_kd = self.hold_kd;
+        config.bws_gains = self.bws;
+        config
+    }
 }
 
 #[derive(Clone, Debug, Serialize, ToSchema, FromRow)]
@@ -33,6 +73,8 @@ pub struct DeviceProfileRecord {
     #[schema(value_type = [f64; 3])]
     #[sqlx(rename = "zero_offsets")]
     pub zero_offsets_rad: Json<[f64; 3]>,
+    #[schema(value_type = DeviceGains)]
+    pub gains: Json<DeviceGains>,
     #[schema(value_type = String, format = DateTime)]
     pub created_at: Millis,
     #[schema(value_type = String, format = DateTime)]
@@ -46,7 +88,7 @@ pub fn profile_device(p: &DeviceProfile) -> DeviceKind {
     }
 }
 
-const COLUMNS: &str = "id, name, device, connection, zero_offsets, created_at, updated_at";
+const COLUMNS: &str = "id, name, device, connection, zero_offsets, gains, created_at, updated_at";
 
 impl Store {
     pub async fn create_profile(
@@ -55,13 +97,14 @@ impl Store {
     ) -> Result<DeviceProfileRecord, StoreError> {
         let now = Millis::now();
         let id: i64 = sqlx::query_scalar(
-            "INSERT INTO device_profiles (name, device, connection, zero_offsets, created_at, updated_at)
-             VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
+            "INSERT INTO device_profiles (name, device, connection, zero_offsets, gains, created_at, updated_at)
+             VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING id",
         )
         .bind(&p.name)
         .bind(profile_device(&p.connection).as_str())
         .bind(Json(&p.connection))
         .bind(Json(p.zero_offsets_rad))
+        .bind(Json(p.gains))
         .bind(now)
         .bind(now)
         .fetch_one(self.pool())
@@ -112,12 +155,13 @@ impl Store {
     ) -> Result<DeviceProfileRecord, StoreError> {
         let done = sqlx::query(
             "UPDATE device_profiles SET name = ?, device = ?, connection = ?, zero_offsets = ?,
-                 updated_at = ? WHERE id = ?",
+                 gains = ?, updated_at = ? WHERE id = ?",
         )
         .bind(&p.name)
         .bind(profile_device(&p.connection).as_str())
         .bind(Json(&p.connection))
         .bind(Json(p.zero_offsets_rad))
+        .bind(Json(p.gains))
         .bind(Millis::now())
         .bind(id)
         .execute(self.pool())
