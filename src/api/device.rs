@@ -166,12 +166,7 @@ pub struct DeviceStatus {
 async fn status_of(state: &AppState) -> ApiResult<DeviceStatus> {
     let host = state.device.host().await?;
     let control = state.device.control.lock().await.clone();
-    let session_id: Option<i64> = sqlx::query_scalar(
-        "SELECT id FROM sessions WHERE outcome IS NULL ORDER BY id DESC LIMIT 1",
-    )
-    .fetch_optional(state.store.pool())
-    .await
-    .map_err(StoreError::from)?;
+    let session_id = state.store.open_session_id().await?;
     Ok(DeviceStatus {
         device: host.device(),
         profile_id: control.profile_id,

@@ -133,7 +133,7 @@ fn resolve(session: &Session, q: &SampleQuery) -> ApiResult<Resolved> {
     if !from_s.is_finite() || from_s < 0.0 {
         return Err(bad_query("from_s", "a time of 0 s or later"));
     }
-    let end = first + session.sample_count.max(0) as u64 + session.dropped_samples.max(0) as u64;
+    let end = session.end_tick();
     let to_tick = match q.to_s {
         Some(t) if !t.is_finite() || t < from_s => {
             return Err(bad_query("to_s", "a time after from_s"))
@@ -233,8 +233,7 @@ pub async fn export_csv(
             return;
         }
         let first = session.first_tick_u64();
-        let end =
-            first + session.sample_count.max(0) as u64 + session.dropped_samples.max(0) as u64;
+        let end = session.end_tick();
         let block = (CSV_BLOCK_S * session.tick_hz) as u64;
         let mut from = first;
         while from < end {
@@ -324,9 +323,7 @@ pub async fn recording(
             first_tick: first,
             tick_hz: session.tick_hz,
             from_tick: first,
-            to_tick: first
-                + session.sample_count.max(0) as u64
-                + session.dropped_samples.max(0) as u64,
+            to_tick: session.end_tick(),
             max_points: None,
         })
         .await?;

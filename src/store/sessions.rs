@@ -98,6 +98,11 @@ impl Session {
     pub fn first_tick_u64(&self) -> u64 {
         self.first_tick.unwrap_or(0).max(0) as u64
     }
+
+    /// One past the last tick the session covers (stored samples and counted gaps).
+    pub fn end_tick(&self) -> u64 {
+        self.first_tick_u64() + self.sample_count.max(0) as u64 + self.dropped_samples.max(0) as u64
+    }
 }
 
 #[derive(Clone, Debug, Default, Deserialize, IntoParams)]
@@ -214,6 +219,15 @@ impl Store {
              WHERE outcome IS NULL RETURNING id",
         )
         .fetch_all(self.pool())
+        .await?)
+    }
+
+    /// The session recording now, if any.
+    pub async fn open_session_id(&self) -> Result<Option<i64>, StoreError> {
+        Ok(sqlx::query_scalar(
+            "SELECT id FROM sessions WHERE outcome IS NULL ORDER BY id DESC LIMIT 1",
+        )
+        .fetch_optional(self.pool())
         .await?)
     }
 
