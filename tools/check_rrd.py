@@ -3,12 +3,14 @@
 
 check_rrd.py session SESSION.rrd SAMPLES.json
     Every scalar channel of the recording equals the stored samples (SAMPLES.json is
-    GET /api/sessions/{id}/samples, every channel, no decimation), tick by tick.
+    GET /api/sessions/{id}/samples, every channel, no decimation), tick by tick, and the
+    file carries the device's blueprint (viewer layout).
 check_rrd.py live LIVE.rrd CHANNEL MIN_ROWS
     The live recording holds at least MIN_ROWS values of CHANNEL.
 Prints what it compared; exits non-zero on any difference.
 """
 import json
+import subprocess
 import sys
 
 import numpy as np
@@ -53,6 +55,11 @@ def check_session(rrd_path, samples_path):
             raise SystemExit(f"{entity}: value {i} is {values[i]} in the recording, {stored[i]} stored")
         compared += len(values)
     print(f"check_rrd: {len(window['series'])} channels, {compared} values equal to the stored samples")
+    # The viewer layout travels in the same file, as a blueprint store.
+    printed = subprocess.run(["rerun", "rrd", "print", rrd_path], capture_output=True, text=True, check=True)
+    if "kind: Blueprint" not in printed.stdout:
+        raise SystemExit("the recording carries no blueprint")
+    print("check_rrd: the recording carries its blueprint")
 
 
 def check_live(rrd_path, channel, min_rows):

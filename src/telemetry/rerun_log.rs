@@ -37,6 +37,31 @@ pub enum RerunError {
     Encode(String),
 }
 
+/// The viewer layouts, made by `tools/make_blueprints.py` (the Rust SDK has no blueprint
+/// builder): per joint, set vs actual angle, torques and their parts, error; the cuff forces;
+/// the pose. For the BWS unit: positions, angles, errors, support force, motor torque and
+/// its PD and compensation parts, the Lyapunov function, the unit.
+const LIMB3_BLUEPRINT: &[u8] = include_bytes!("../../assets/rerun/limb3.rbl");
+const BWS_BLUEPRINT: &[u8] = include_bytes!("../../assets/rerun/bws.rbl");
+
+/// Sends the device's layout and makes it the active one.
+fn send_layout(rec: &RecordingStream, device: DeviceKind) -> Result<(), RerunError> {
+    let bytes = match device {
+        DeviceKind::Limb3 => LIMB3_BLUEPRINT,
+        DeviceKind::Bws => BWS_BLUEPRINT,
+    };
+    let messages = re_log_encoding::decoder::decode_bytes(bytes)
+        .map_err(|e| RerunError::Encode(format!("blueprint: {e}")))?;
+    let Some(id) = messages.first().map(|m| m.store_id().clone()) else {
+        return Ok(());
+    };
+    rec.send_blueprint(
+        messages,
+        re_log_types::BlueprintActivationCommand::make_active(id),
+    );
+    Ok(())
+}
+
 /// Where live logging goes.
 #[derive(Clone, Debug)]
 pub enum LiveTarget {
@@ -89,6 +114,7 @@ pub fn session_recording(
         )?;
     }
     draw_session_poses(&rec, device, window, &ticks, started_unix_s)?;
+    send_layout(&rec, device)?;
     rec.flush_blocking();
     storage
         .drain_as_bytes()
@@ -191,6 +217,7 @@ impl LiveLogger {
             LiveTarget::Connect(url) => builder.connect_grpc_opts(url.clone(), None)?,
             LiveTarget::Save(path) => builder.save(path)?,
         };
+        send_layout(&rec, device)?;
         let (input, batches) = std_mpsc::sync_channel::<LiveBatch>(256);
         std::thread::Builder::new()
             .name("rehab-rerun".into())
