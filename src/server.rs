@@ -16,7 +16,7 @@ use crate::store::profiles::DeviceProfileInput;
 use crate::store::recorder::Recorder;
 use crate::store::users::Role;
 use crate::store::{PageQuery, Store, StoreError};
-use crate::telemetry::rerun_log::{LiveLogger, LiveTarget};
+use crate::telemetry::rerun_log::LiveTarget;
 
 /// Per-connection kernel send buffer: about a third of a second of an all-channel 1 kHz
 /// JSON stream.
@@ -127,6 +127,7 @@ async fn run(args: ServeArgs) -> Result<(), ServeError> {
         recorder: recorder_tx,
         notices,
         device_notices: broadcast::channel(64).0,
+        live_rerun: crate::api::live::LiveRerun::default(),
         login_limiter: login_limiter(),
         dummy_hash,
     });
@@ -157,7 +158,7 @@ async fn run(args: ServeArgs) -> Result<(), ServeError> {
     };
     if let Some(target) = live_target {
         println!("  live Rerun logging: {target:?}");
-        tokio::spawn(feed_rerun(state.clone(), target));
+        state.live_rerun.start(state.clone(), target).await;
     }
     let app = crate::api::router(state.clone());
     axum::serve(listener, app)
@@ -168,39 +169,6 @@ async fn run(args: ServeArgs) -> Result<(), ServeError> {
     drop(state);
     let _ = recorder.await;
     Ok(())
-}
-
-/// Feeds the live Rerun logger from whichever engine runs (a profile switch starts a new
-/// engine, and a new logger for its device).
-async fn feed_rerun(state: AppState, target: LiveTarget) {
-    loop {
-        let Ok(host) = state.device.host().await else {
-            return;
-        };
-        let logger = match LiveLogger::start(&target, host.device()) {
-            Ok(l) => l,
-            Err(e) => {
-                tracing::error!("live Rerun logging is off: {e}");
-                return;
-            }
-        };
-        let mut samples = host.subscribe_samples();
-        drop(host);
-        loop {
-            match samples.recv().await {
-                Ok(batch) => {
-                    // A full queue drops the batch: the viewer is for watching.
-                    let _ = logger.offer(batch);
-                }
-                Err(broadcast::error::RecvError::Lagged(_)) => {}
-                Err(broadcast::error::RecvError::Closed) => break,
-            }
-        }
-        if matches!(target, LiveTarget::Save(_)) {
-            // One file holds one engine's run.
-            return;
-        }
-    }
 }
 
 async fn shutdown_signal() {

@@ -271,6 +271,32 @@ async fn patients_programmes_trajectories_and_profiles() {
         "{body}"
     );
 
+    // Live Rerun logging: admins point it at a viewer's proxy, or turn it off.
+    let (status, body) = admin
+        .put(
+            "/api/live/rerun",
+            json!({"connect": "http://example.invalid"}),
+        )
+        .await;
+    assert_eq!(
+        (status, error_of(&body).0.as_str()),
+        (422, "connect"),
+        "{body}"
+    );
+    let viewer = "rerun+http://127.0.0.1:9/proxy";
+    let (status, _) = therapist
+        .put("/api/live/rerun", json!({"connect": viewer}))
+        .await;
+    assert_eq!(status, 403);
+    let (status, _) = admin
+        .put("/api/live/rerun", json!({"connect": viewer}))
+        .await;
+    assert_eq!(status, 200);
+    assert_eq!(therapist.get("/api/live/rerun").await.1["connect"], viewer);
+    let (status, _) = admin.put("/api/live/rerun", json!({"connect": null})).await;
+    assert_eq!(status, 200);
+    assert!(therapist.get("/api/live/rerun").await.1["connect"].is_null());
+
     // Deleting a patient takes their programmes and trajectories with them (admin only).
     let (status, _) = therapist.delete(&format!("/api/patients/{anna}")).await;
     assert_eq!(status, 403);

@@ -6,6 +6,7 @@ pub mod auth;
 pub mod device;
 pub mod error;
 pub mod extract;
+pub mod live;
 pub mod openapi;
 pub mod patients;
 pub mod profiles;
@@ -38,6 +39,7 @@ pub struct Shared {
     pub recorder: mpsc::Sender<RecorderInput>,
     pub notices: broadcast::Sender<RecorderNotice>,
     pub device_notices: broadcast::Sender<device::DeviceNotice>,
+    pub live_rerun: live::LiveRerun,
     pub login_limiter: DefaultKeyedRateLimiter<String>,
     /// A real argon2 hash to verify against when the username does not exist.
     pub dummy_hash: String,

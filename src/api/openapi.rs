@@ -103,6 +103,7 @@ fn api_routes() -> OpenApiRouter<AppState> {
         .routes(routes!(device::reset))
         .routes(routes!(device::heartbeat))
         .routes(routes!(crate::telemetry::ws::ws))
+        .routes(routes!(super::live::get_rerun, super::live::set_rerun))
 }
 
 /// The OpenAPI document alone (for tests and tools).
