@@ -94,3 +94,60 @@ async fn session_and_live_recordings_read_back_equal_to_the_stored_samples() {
     assert!(check.status.success(), "{said}");
     println!("{said}");
 }
+
+/// Live logging over gRPC to Rerun's own receiver (`rerun --save`, the viewer's server
+/// without its window), read back from what it received.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn live_logging_reaches_a_rerun_grpc_server() {
+    if !tool_available(
+        Command::new("rerun").arg("--version"),
+        "the rerun command of rerun-sdk: pip install rerun-sdk==0.24.1",
+    ) {
+        return;
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let dir = tempfile::tempdir().unwrap();
+    let received = dir.path().join("received.rrd");
+    let mut receiver = Command::new("rerun")
+        .args(["--port", &port.to_string(), "--save"])
+        .arg(&received)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // The receiver is up once its port takes connections.
+    let start = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "rerun did not start"
+        );
+        std::thread::yield_now();
+    }
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let mut server = Server::start_with(&["--rerun-connect", &url]);
+    let admin = server.admin().await;
+    admin
+        .wait_for("/api/device", Duration::from_secs(20), |s| {
+            s["engine"]["tick"].as_u64().unwrap() >= 3000
+        })
+        .await;
+    server.stop();
+    let _ = Command::new("kill")
+        .args(["-INT", &receiver.id().to_string()])
+        .status();
+    let _ = receiver.wait();
+    let check = Command::new("python3")
+        .arg(CHECKER)
+        .args(["live", received.to_str().unwrap(), "limb3/knee/q", "1500"])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&check.stdout).to_string()
+        + &String::from_utf8_lossy(&check.stderr);
+    assert!(check.status.success(), "{said}");
+    println!("{said}");
+}
