@@ -14,6 +14,7 @@ use super::auth::Auth;
 use super::error::{ApiError, ApiResult, ErrorBody};
 use super::extract::ApiJson;
 use super::programmes::{check_gains, check_pattern};
+use super::validate::referenced;
 use super::AppState;
 use crate::control::bws::BwsControllerKind;
 use crate::control::limb3::Limb3ControllerConfig;
@@ -28,7 +29,7 @@ use crate::store::programmes::{BwsSupport, ProgrammeSettings};
 use crate::store::recorder::{RecorderInput, SessionStart};
 use crate::store::sessions::{NewSession, SessionMode};
 use crate::store::users::Role;
-use crate::store::{channels, Millis, StoreError};
+use crate::store::{channels, Millis};
 
 /// The engine and who holds it.
 pub struct DeviceSlot {
@@ -296,16 +297,12 @@ pub async fn choose_profile(
             "the device must be idle to change its profile",
         ));
     }
-    let profile = match state.store.profile(req.profile_id).await {
-        Ok(p) => p,
-        Err(StoreError::NotFound { .. }) => {
-            return Err(ApiError::invalid(
-                "profile_id",
-                format!("there is no profile {}", req.profile_id),
-            ))
-        }
-        Err(e) => return Err(e.into()),
-    };
+    let profile = referenced(
+        state.store.profile(req.profile_id).await,
+        "profile_id",
+        "profile",
+        req.profile_id,
+    )?;
     drop(host);
     let mut slot = state.device.host.write().await;
     if let Some(old) = slot.take() {
@@ -526,14 +523,7 @@ pub async fn zero(State(state): State<AppState>, auth: Auth) -> ApiResult<Json<Z
 }
 
 async fn patient_for(state: &AppState, id: i64) -> ApiResult<Patient> {
-    match state.store.patient(id).await {
-        Ok(p) => Ok(p),
-        Err(StoreError::NotFound { .. }) => Err(ApiError::invalid(
-            "patient_id",
-            format!("there is no patient {id}"),
-        )),
-        Err(e) => Err(e.into()),
-    }
+    referenced(state.store.patient(id).await, "patient_id", "patient", id)
 }
 
 async fn programme_settings(
@@ -542,16 +532,12 @@ async fn programme_settings(
     device: DeviceKind,
 ) -> ApiResult<Option<ProgrammeSettings>> {
     let Some(id) = id else { return Ok(None) };
-    let programme = match state.store.programme(id).await {
-        Ok(p) => p,
-        Err(StoreError::NotFound { .. }) => {
-            return Err(ApiError::invalid(
-                "programme_id",
-                format!("there is no programme {id}"),
-            ))
-        }
-        Err(e) => return Err(e.into()),
-    };
+    let programme = referenced(
+        state.store.programme(id).await,
+        "programme_id",
+        "programme",
+        id,
+    )?;
     if programme.settings.0.device() != device {
         return Err(ApiError::invalid(
             "programme_id",
@@ -803,16 +789,12 @@ pub async fn start_run(
         serde_json::to_value(options.controller).map_err(|e| ApiError::internal(e.to_string()))?;
     check_gains("controller", &gains)?;
     let joints = joints_of("joints", req.joints.or(p_joints).unwrap_or([true; 3]))?;
-    let trajectory = match state.store.trajectory(req.trajectory_id).await {
-        Ok(t) => t,
-        Err(StoreError::NotFound { .. }) => {
-            return Err(ApiError::invalid(
-                "trajectory_id",
-                format!("there is no trajectory {}", req.trajectory_id),
-            ))
-        }
-        Err(e) => return Err(e.into()),
-    };
+    let trajectory = referenced(
+        state.store.trajectory(req.trajectory_id).await,
+        "trajectory_id",
+        "trajectory",
+        req.trajectory_id,
+    )?;
     if trajectory.summary.patient_id != patient.id {
         return Err(ApiError::invalid(
             "trajectory_id",

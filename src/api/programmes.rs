@@ -13,7 +13,7 @@ use crate::store::programmes::{
     BwsSupport, Programme, ProgrammeFilter, ProgrammeInput, ProgrammeSettings,
 };
 use crate::store::users::Role;
-use crate::store::{Page, PageQuery, StoreError};
+use crate::store::{Page, PageQuery};
 
 /// Every gain a non-negative number.
 pub fn check_gains(field: &str, gains: &serde_json::Value) -> ApiResult<()> {
@@ -96,16 +96,7 @@ pub fn check_settings(s: &ProgrammeSettings) -> ApiResult<()> {
 
 pub async fn check_patient(state: &AppState, field: &str, id: Option<i64>) -> ApiResult<()> {
     if let Some(id) = id {
-        match state.store.patient(id).await {
-            Ok(_) => {}
-            Err(StoreError::NotFound { .. }) => {
-                return Err(ApiError::invalid(
-                    field,
-                    format!("there is no patient {id}"),
-                ))
-            }
-            Err(e) => return Err(e.into()),
-        }
+        validate::referenced(state.store.patient(id).await, field, "patient", id)?;
     }
     Ok(())
 }

@@ -17,7 +17,7 @@ use crate::control::trajectory::TrajectoryTable;
 use crate::scenario::limb3::ReferenceTorque;
 use crate::store::trajectories::{NewTrajectory, Trajectory, TrajectoryFilter, TrajectorySummary};
 use crate::store::users::Role;
-use crate::store::{Page, PageQuery, StoreError};
+use crate::store::{Page, PageQuery};
 
 /// Most points one trajectory may have (10 minutes at 1 kHz).
 const MAX_POINTS: usize = 600_000;
@@ -119,23 +119,19 @@ async fn store_upload(
 ) -> ApiResult<(StatusCode, Json<TrajectorySummary>)> {
     auth.require(Role::Therapist)?;
     let name = validate::name("name", name)?;
-    let patient = match state.store.patient(patient_id).await {
-        Ok(p) => p,
-        Err(StoreError::NotFound { .. }) => {
-            return Err(ApiError::invalid(
-                "patient_id",
-                format!("there is no patient {patient_id}"),
-            ))
-        }
-        Err(e) => return Err(e.into()),
-    };
+    let patient = validate::referenced(
+        state.store.patient(patient_id).await,
+        "patient_id",
+        "patient",
+        patient_id,
+    )?;
     if let Some(id) = programme_id {
-        if let Err(StoreError::NotFound { .. }) = state.store.programme(id).await {
-            return Err(ApiError::invalid(
-                "programme_id",
-                format!("there is no programme {id}"),
-            ));
-        }
+        validate::referenced(
+            state.store.programme(id).await,
+            "programme_id",
+            "programme",
+            id,
+        )?;
     }
     check_table(
         table,
@@ -349,12 +345,12 @@ pub async fn update(
     auth.require(Role::Therapist)?;
     let name = validate::name("name", &req.name)?;
     if let Some(pid) = req.programme_id {
-        if let Err(StoreError::NotFound { .. }) = state.store.programme(pid).await {
-            return Err(ApiError::invalid(
-                "programme_id",
-                format!("there is no programme {pid}"),
-            ));
-        }
+        validate::referenced(
+            state.store.programme(pid).await,
+            "programme_id",
+            "programme",
+            pid,
+        )?;
     }
     let t = state
         .store

@@ -1,6 +1,24 @@
 //! Checks on request values, each naming its field.
 
 use super::error::{ApiError, ApiResult};
+use crate::store::StoreError;
+
+/// A record a request names by id: a missing one is the request's error (422 on its field),
+/// not a 404 of the route.
+pub fn referenced<T>(
+    found: Result<T, StoreError>,
+    field: &str,
+    what: &str,
+    id: i64,
+) -> ApiResult<T> {
+    match found {
+        Ok(v) => Ok(v),
+        Err(StoreError::NotFound { .. }) => {
+            Err(ApiError::invalid(field, format!("there is no {what} {id}")))
+        }
+        Err(e) => Err(e.into()),
+    }
+}
 
 /// A non-empty name of at most 200 characters, trimmed.
 pub fn name<'a>(field: &str, value: &'a str) -> ApiResult<&'a str> {
