@@ -90,10 +90,6 @@ pub struct Session {
 }
 
 impl Session {
-    pub fn duration_s(&self) -> f64 {
-        self.sample_count as f64 / self.tick_hz
-    }
-
     /// The engine tick of the session's first sample (0 before it has one).
     pub fn first_tick_u64(&self) -> u64 {
         self.first_tick.unwrap_or(0).max(0) as u64

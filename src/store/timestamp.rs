@@ -19,12 +19,6 @@ impl Millis {
             .and_then(|t| t.format(&Rfc3339).ok())
             .unwrap_or_default()
     }
-
-    /// Parses an RFC 3339 instant (for filters such as `?since=`).
-    pub fn parse(text: &str) -> Option<Self> {
-        let t = OffsetDateTime::parse(text, &Rfc3339).ok()?;
-        Some(Self((t.unix_timestamp_nanos() / 1_000_000) as i64))
-    }
 }
 
 impl Serialize for Millis {
