@@ -162,6 +162,8 @@ pub struct DeviceStatus {
     /// Tick count, loop timing (jitter, misses) and dropped frames.
     #[schema(value_type = Object)]
     pub engine: EngineStatus,
+    /// In a protective stop: why, in plain words with the numbers that tripped it.
+    pub stop_reason: Option<String>,
 }
 
 async fn status_of(state: &AppState) -> ApiResult<DeviceStatus> {
@@ -176,6 +178,10 @@ async fn status_of(state: &AppState) -> ApiResult<DeviceStatus> {
         holder: control.holder,
         session_id,
         engine: host.status(),
+        stop_reason: match host.mode() {
+            Mode::ProtectiveStop { cause, .. } => Some(cause.explain()),
+            _ => None,
+        },
     })
 }
 

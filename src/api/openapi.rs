@@ -116,11 +116,7 @@ pub fn router(state: AppState) -> Router {
     let (api, doc) = api_routes().split_for_parts();
     let api = api.fallback(|| async { super::error::ApiError::not_found("route") });
     Router::new()
-        // The browser console will live here; until it does, the API's documentation.
-        .route(
-            "/",
-            axum::routing::get(|| async { axum::response::Redirect::temporary("/api/docs/") }),
-        )
+        .merge(super::console::router())
         .merge(api)
         .merge(SwaggerUi::new("/api/docs").url("/api/openapi.json", doc))
         .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))

@@ -137,6 +137,52 @@ pub enum StopCause {
 }
 
 impl StopCause {
+    /// The plain words with the numbers that tripped it, e.g. "a joint left its allowed
+    /// range: knee at 1.32 rad".
+    pub fn explain(&self) -> String {
+        use crate::model::limb3::JOINT_NAMES;
+        let joint = |j: &usize| JOINT_NAMES.get(*j).copied().unwrap_or("joint");
+        let cuff = |c: &usize| match c {
+            0 => "thigh cuff",
+            1 => "shank cuff",
+            2 => "foot cuff",
+            _ => "cuff",
+        };
+        let detail = match self {
+            Self::JointLimit {
+                joint: j,
+                angle_rad,
+            } => format!("{} at {angle_rad:.2} rad", joint(j)),
+            Self::SpeedLimit {
+                joint: j,
+                speed_rad_per_s,
+            } => {
+                format!("{} at {speed_rad_per_s:.2} rad/s", joint(j))
+            }
+            Self::TorqueLimit {
+                joint: j,
+                torque_nm,
+            } => format!("{} asked for {torque_nm:.1} N m", joint(j)),
+            Self::InteractionForce { cuff: c, force_n } => format!("{} at {force_n:.1} N", cuff(c)),
+            Self::TrackingError {
+                joint: j,
+                error_rad,
+            } => format!("{} {error_rad:.2} rad behind", joint(j)),
+            Self::LoadCellFrozen { cuff: c } => cuff(c).to_owned(),
+            Self::LoadCellOutOfRange { cuff: c, force_n } => {
+                format!("{} at {force_n:.1} N", cuff(c))
+            }
+            Self::Device { error } => error.to_string(),
+            Self::BwsSupportForce { force_n } => format!("{force_n:.0} N"),
+            Self::BwsTravel { x_m } => format!("{:.1} mm", x_m * 1e3),
+            Self::BwsMotorTorque { torque_nm } => format!("{torque_nm:.1} N m"),
+            Self::EStop | Self::SensorNotFinite | Self::SensorStale | Self::DeviceFault => {
+                return self.describe().to_owned()
+            }
+        };
+        format!("{}: {detail}", self.describe())
+    }
+
     /// Plain words for the therapist.
     pub fn describe(&self) -> &'static str {
         match self {
