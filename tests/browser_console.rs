@@ -188,6 +188,7 @@ async fn a_therapist_runs_the_whole_workflow_in_the_browser() {
         s["sample_count"].as_i64().unwrap() >= 4200
     })
     .await;
+    b.scroll_to("main").await;
     b.screenshot("device-training").await;
 
     // Stop and name the trajectory it recorded.
@@ -318,6 +319,7 @@ async fn a_therapist_runs_the_whole_workflow_in_the_browser() {
         span[0] > 0.0 && span[1] < duration && span[1] - span[0] < duration / 2.0,
         "zoomed to a quarter of {duration} s: {zoomed}"
     );
+    b.scroll_to("#review-plots").await;
     b.screenshot("review").await;
     let csv_href = b.attr("#export-csv", "href").await.unwrap();
     assert_eq!(csv_href, format!("/api/sessions/{run_id}/samples.csv"));
@@ -348,7 +350,7 @@ async fn a_therapist_runs_the_whole_workflow_in_the_browser() {
         compared.contains(&format!("Session {run_id}"))
             && compared.contains(&format!("Session {}", stopped["id"]))
     );
-    b.find("#compare-plots .chart").await;
+    b.scroll_to("#compare-plots").await;
     b.screenshot("compare").await;
 
     // A session list filtered by outcome.
@@ -378,5 +380,109 @@ async fn a_therapist_runs_the_whole_workflow_in_the_browser() {
         .await
         .unwrap();
     assert_eq!(status, 401);
+    b.close().await;
+}
+
+/// The BWS unit from the console: switch the device's profile, start support at a share of
+/// the patient's body weight, see the support force live, pause and resume, stop; and a
+/// reviewer sees the device but cannot command it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn body_weight_support_from_the_console() {
+    if !browser::available() {
+        return;
+    }
+    let server = Server::start();
+    let api = server.admin().await;
+    let patient = common::new_patient(&api, "P-BWS").await;
+    let (status, body) = api
+        .put(
+            &format!("/api/patients/{patient}"),
+            serde_json::json!({"identifier": "P-BWS", "name": "Bo Weight", "body_mass_kg": 70.0}),
+        )
+        .await;
+    assert_eq!(status, 200, "{body}");
+    server.user(&api, "rita", "reviewer").await;
+    let b = Browser::start(1400, 1000).await;
+    b.goto(&server.url("/")).await;
+    b.fill("input[name=username]", "admin").await;
+    b.fill("input[name=password]", ADMIN_PASSWORD).await;
+    b.click("form.login button[type=submit]").await;
+    b.find("#who .user").await;
+
+    b.goto(&server.url(&format!("/#/device?patient={patient}")))
+        .await;
+    b.click("#claim").await;
+    b.find("#profile-choice")
+        .await
+        .select_by_value("2")
+        .await
+        .unwrap();
+    b.wait_text("#device-chip", SECONDS_5, |t| t.contains("BWS unit"))
+        .await;
+    // 30 % of 70 kg: 206 N.
+    b.fill("#bws-form input[name='support.value']", "30").await;
+    b.find("#bws-form select[name='pattern.kind']")
+        .await
+        .select_by_value("healthy_gait")
+        .await
+        .unwrap();
+    b.click("#start-bws").await;
+    b.wait_mode("bws", SECONDS_5).await;
+    let expected = 0.30 * 70.0 * 9.81;
+    let force = b
+        .wait_for(
+            "the support force to settle near 30 % body weight",
+            SECONDS_30,
+            || async {
+                let text = b.text("#readout-support-force").await;
+                let f = number(&text);
+                ((f - expected).abs() < 0.1 * expected).then_some(f)
+            },
+        )
+        .await;
+    eprintln!("support force shown {force} N, set {expected:.0} N");
+    b.scroll_to("main").await;
+    b.screenshot("device-bws").await;
+    b.click("#pause").await;
+    b.wait_mode("paused", SECONDS_5).await;
+    b.click("#resume").await;
+    b.wait_mode("bws", SECONDS_5).await;
+    b.click("#stop-activity").await;
+    b.wait_mode("idle", SECONDS_5).await;
+    let (_, sessions) = api
+        .get(&format!("/api/sessions?patient_id={patient}&mode=bws"))
+        .await;
+    let session = &sessions["items"][0];
+    let session = api
+        .wait_for(
+            &format!("/api/sessions/{}", session["id"]),
+            SECONDS_5,
+            |s| !s["outcome"].is_null(),
+        )
+        .await;
+    assert_eq!(session["outcome"], "completed", "{session}");
+    // The share of body weight was resolved to newtons when the session started.
+    let set = session["settings"]["support_force_n"].as_f64().unwrap();
+    assert!((set - expected).abs() < 1e-9, "{session}");
+    let peak = session["metrics"]["peak_support_force_n"].as_f64().unwrap();
+    assert!(
+        peak > 0.95 * expected && peak < 1.2 * expected,
+        "peak support {peak} N"
+    );
+
+    // A reviewer: the live view, no commands, the stop button disabled.
+    b.click("#who button").await;
+    b.fill("input[name=username]", "rita").await;
+    b.fill("input[name=password]", "rita-password").await;
+    b.click("form.login button[type=submit]").await;
+    b.wait_text("#who .role", SECONDS_5, |t| {
+        t.eq_ignore_ascii_case("reviewer")
+    })
+    .await;
+    b.goto(&server.url("/#/device")).await;
+    b.wait_text(".controls", SECONDS_5, |t| t.contains("Reviewers watch"))
+        .await;
+    assert!(!b.find("#stop").await.is_enabled().await.unwrap());
+    assert!(b.client.find(Locator::Css("#claim")).await.is_err());
     b.close().await;
 }

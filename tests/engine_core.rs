@@ -840,3 +840,41 @@ fn bws_stop_and_pause_mid_stride_fade_the_pattern_without_a_jump() {
     assert_eq!(last.bws.x_d, 0.0);
     assert!(last.bws.e_p.abs() < 1e-5, "{}", last.bws.e_p);
 }
+
+/// Resuming while the pause's fade-out is still under way picks the pattern up at the weight
+/// it had faded to, instead of restarting the fade-in from zero: a restart makes the
+/// set-point jump by half a stride and the motor torque trip the supervisor.
+#[test]
+fn bws_resumed_mid_fade_out_continues_without_a_jump() {
+    let sim = BwsSim::new(BwsSimConfig::default(), BwsState::default());
+    let mut rig = Rig::new(SimBwsDevice::new(sim), EngineConfig::default());
+    rig.send(EngineCommand::SetBwsOptions(BwsOptions {
+        support_force_n: 200.0,
+        pattern: PassivePattern::HealthyGait,
+        ..Default::default()
+    }));
+    rig.request(Request::StartBws);
+    rig.run(3100, true);
+    for pause_ticks in [300, 1000, 1700] {
+        rig.request(Request::Pause);
+        rig.run(pause_ticks, true);
+        rig.request(Request::Resume);
+        rig.run(1500, true);
+        assert_eq!(
+            rig.core.mode(),
+            Mode::Bws,
+            "after a {pause_ticks}-tick pause: {:?}",
+            rig.events
+        );
+    }
+    let limits = EngineConfig::default().limits;
+    let mut worst_step = 0.0f64;
+    for w in rig.samples.windows(2) {
+        worst_step = worst_step.max((w[1].bws.x_d - w[0].bws.x_d).abs());
+        assert!(w[1].bws.m_z.abs() < limits.bws_motor_torque_max_nm);
+    }
+    assert!(
+        worst_step < 2e-4,
+        "set-point jumped {worst_step} m in one tick"
+    );
+}

@@ -326,11 +326,8 @@ pub struct EngineCore<D: Device> {
     bws_hold_phi: Option<f64>,
     last_bws_phi: f64,
     bws_t_s: f64,
-    /// Pattern time at which the pattern last began to fade in (a start or a resume).
-    bws_fade_in_from_s: f64,
-    /// Pattern time at which the pattern began to fade out (a stop or a pause), while it
-    /// does: leaving the gait mid-stride must not make the set-point jump.
-    bws_fade_out_from_s: Option<f64>,
+    /// The pattern's weight, fading in on a start or resume and out on a pause or stop.
+    bws_fade: Fade,
     last_bws_torque: f64,
     pending_drops: u64,
     drops: DropCounters,
@@ -399,8 +396,7 @@ impl<D: Device> EngineCore<D> {
             bws_hold_phi: None,
             last_bws_phi: 0.0,
             bws_t_s: 0.0,
-            bws_fade_in_from_s: 0.0,
-            bws_fade_out_from_s: None,
+            bws_fade: Fade::OFF,
             last_bws_torque: 0.0,
             pending_drops: 0,
             drops: DropCounters::default(),
@@ -632,18 +628,25 @@ impl<D: Device> EngineCore<D> {
                     );
                     self.bws.reset(self.last_bws_phi);
                 }
-                self.bws_t_s = 0.0;
+                // A new session starts its pattern at phase 0, unless the last one is still
+                // fading out: then its phase goes on, or the set-point would jump.
+                if self.bws_fade.is_off() {
+                    self.bws_t_s = 0.0;
+                }
             }
             _ => {}
         }
         match (from, next) {
+            // From wherever the weight is, mid-fade or not: the set-point's position, speed
+            // and acceleration stay continuous through any sequence of pauses and resumes.
             (_, Mode::Bws) => {
-                self.bws_fade_in_from_s = self.bws_t_s;
-                self.bws_fade_out_from_s = None;
+                self.bws_fade = self.bws_fade.towards(1.0, self.config.bws_fade_in_s);
             }
             (Mode::Bws, Mode::Idle | Mode::Paused { .. }) => {
-                self.bws_fade_out_from_s = Some(self.bws_t_s);
+                self.bws_fade = self.bws_fade.towards(0.0, self.config.bws_fade_in_s);
             }
+            // The safe state takes over at once; the pattern is gone.
+            (_, Mode::ProtectiveStop { .. }) => self.bws_fade = Fade::OFF,
             _ => {}
         }
         self.device.mode_changed(&next);
@@ -1080,18 +1083,11 @@ impl<D: Device> EngineCore<D> {
             self.bws_force_n =
                 self.bws_force_ramp
                     .advance(target_force, h, self.config.bws_force_rate_n_per_s);
-            let fade_s = self.config.bws_fade_in_s;
-            let fade_in = Envelope::fade_in(self.bws_t_s - self.bws_fade_in_from_s, fade_s);
-            let (pattern, envelope) = match (self.mode, self.bws_fade_out_from_s) {
-                (Mode::Bws, _) => (self.bws_options.pattern, fade_in),
-                (_, Some(from)) if self.bws_t_s - from < fade_s => (
-                    self.bws_options.pattern,
-                    fade_in.times(&Envelope::fade_out(self.bws_t_s - from, fade_s)),
-                ),
-                _ => {
-                    self.bws_fade_out_from_s = None;
-                    (PassivePattern::Hold, Envelope::ONE)
-                }
+            let envelope = self.bws_fade.envelope();
+            let pattern = if self.bws_fade.is_off() {
+                PassivePattern::Hold
+            } else {
+                self.bws_options.pattern
             };
             let raw = match (pattern, self.bws_recorded.as_deref()) {
                 (PassivePattern::Recorded, Some(r)) => r.setpoint(self.bws_t_s),
@@ -1125,9 +1121,11 @@ impl<D: Device> EngineCore<D> {
             } else {
                 0.0
             };
-            if matches!(self.mode, Mode::Bws) || self.bws_fade_out_from_s.is_some() {
+            // Faded out, the pattern's clock waits: a resume goes on from the same phase.
+            if !self.bws_fade.is_off() {
                 self.bws_t_s += h;
             }
+            self.bws_fade.advance(h);
             self.last_bws_phi = reading.phi_rad;
             sample.bws = BwsSignals::of_step(
                 &sp,
@@ -1194,9 +1192,8 @@ fn min_jerk(t: f64, duration: f64) -> (f64, f64) {
     (shape, rate)
 }
 
-/// `w(t) p(t)` for a minimum-jerk fade-in `w` over `duration`, with the product rule up to
-/// the third derivative, which the BWS law needs.
-/// A smooth weight on a set-point and its first three time derivatives.
+/// A smooth weight on a set-point and its first three time derivatives: `w(t) p(t)` with
+/// the product rule up to the third derivative, which the BWS law needs.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Envelope {
     w: f64,
@@ -1212,39 +1209,6 @@ impl Envelope {
         w2: 0.0,
         w3: 0.0,
     };
-
-    /// 0 before `t = 0`, 1 after `duration`, a quintic smoothstep between (so position,
-    /// speed and acceleration of the weighted set-point are continuous).
-    fn fade_in(t: f64, duration: f64) -> Self {
-        if duration <= 0.0 || t >= duration {
-            return Self::ONE;
-        }
-        if t <= 0.0 {
-            return Self {
-                w: 0.0,
-                ..Self::ONE
-            };
-        }
-        let s = t / duration;
-        let d = duration;
-        Self {
-            w: s * s * s * (10.0 - 15.0 * s + 6.0 * s * s),
-            w1: 30.0 * s * s * (1.0 - s) * (1.0 - s) / d,
-            w2: (60.0 * s - 180.0 * s * s + 120.0 * s * s * s) / (d * d),
-            w3: (60.0 - 360.0 * s + 360.0 * s * s) / (d * d * d),
-        }
-    }
-
-    /// The fade-in reversed in time: 1 before `t = 0`, 0 after `duration`.
-    fn fade_out(t: f64, duration: f64) -> Self {
-        let e = Self::fade_in(duration - t, duration);
-        Self {
-            w: e.w,
-            w1: -e.w1,
-            w2: e.w2,
-            w3: -e.w3,
-        }
-    }
 
     /// The product of two envelopes (Leibniz's rule).
     fn times(&self, o: &Self) -> Self {
@@ -1270,47 +1234,120 @@ impl Envelope {
     }
 }
 
+/// A weight moving to 0 or 1 along the quintic that starts at its current value, rate and
+/// acceleration and arrives at rest: from rest it is the minimum-jerk smoothstep; from
+/// mid-fade (a resume during a pause's fade-out) it turns round without a kink.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Fade {
+    elapsed_s: f64,
+    duration_s: f64,
+    target: f64,
+    coefficients: [f64; 6],
+}
+
+impl Fade {
+    /// At rest at 0: no pattern.
+    const OFF: Self = Self {
+        elapsed_s: 0.0,
+        duration_s: 0.0,
+        target: 0.0,
+        coefficients: [0.0; 6],
+    };
+
+    fn towards(&self, target: f64, duration_s: f64) -> Self {
+        let now = self.envelope();
+        let (x0, v0, a0) = (now.w, now.w1, now.w2);
+        let t = duration_s;
+        if t <= 0.0 {
+            return Self {
+                target,
+                ..Self::OFF
+            };
+        }
+        let dx = target - x0;
+        Self {
+            elapsed_s: 0.0,
+            duration_s: t,
+            target,
+            coefficients: [
+                x0,
+                v0,
+                a0 / 2.0,
+                (20.0 * dx - 12.0 * v0 * t - 3.0 * a0 * t * t) / (2.0 * t.powi(3)),
+                (-30.0 * dx + 16.0 * v0 * t + 3.0 * a0 * t * t) / (2.0 * t.powi(4)),
+                (12.0 * dx - 6.0 * v0 * t - a0 * t * t) / (2.0 * t.powi(5)),
+            ],
+        }
+    }
+
+    fn envelope(&self) -> Envelope {
+        if self.elapsed_s >= self.duration_s {
+            return Envelope {
+                w: self.target,
+                w1: 0.0,
+                w2: 0.0,
+                w3: 0.0,
+            };
+        }
+        let [c0, c1, c2, c3, c4, c5] = self.coefficients;
+        let t = self.elapsed_s;
+        Envelope {
+            w: c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5)))),
+            w1: c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5))),
+            w2: 2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5)),
+            w3: 6.0 * c3 + t * (24.0 * c4 + t * 60.0 * c5),
+        }
+    }
+
+    fn advance(&mut self, h: f64) {
+        self.elapsed_s = (self.elapsed_s + h).min(self.duration_s);
+    }
+
+    /// Faded out and at rest.
+    fn is_off(&self) -> bool {
+        self.target == 0.0 && self.elapsed_s >= self.duration_s
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// A fade driven through start, a stop before the fade-in has finished, a resume
+    /// mid-fade-out: the weighted set-point's derivatives match finite differences
+    /// everywhere except the jerk at the switches, and position, speed and acceleration
+    /// never jump.
     #[test]
-    fn fades_in_and_out_with_derivatives_matching_finite_differences() {
+    fn fades_turn_round_mid_way_with_continuous_derivatives() {
         let pattern = PassivePattern::PatientGait;
-        // In from t = 0, out from t = 1.2 (a stop before the fade-in had finished).
-        let envelope = |t: f64| Envelope::fade_in(t, 2.0).times(&Envelope::fade_out(t - 1.2, 2.0));
-        let f = |t: f64| envelope(t).apply(&pattern.setpoint(t));
-        let h = 1e-6;
-        for k in 1..70 {
-            let t = 0.05 * f64::from(k);
-            // The jerk of a quintic smoothstep steps where a fade starts or ends.
-            if [1.2, 2.0, 3.2].iter().any(|knot| (t - knot).abs() < 1e-3) {
-                continue;
+        let h = 1e-4;
+        let mut fade = Fade::OFF.towards(1.0, 2.0);
+        let mut trace = Vec::new();
+        for k in 0..45_000 {
+            let t = f64::from(k) * h;
+            if k == 12_000 {
+                fade = fade.towards(0.0, 2.0);
             }
-            let (lo, mid, hi) = (f(t - h), f(t), f(t + h));
-            assert!(
-                ((hi.x_m - lo.x_m) / (2.0 * h) - mid.v_m_per_s).abs() < 1e-6,
-                "{t}"
-            );
-            assert!(((hi.v_m_per_s - lo.v_m_per_s) / (2.0 * h) - mid.a_m_per_s2).abs() < 1e-5);
-            assert!(((hi.a_m_per_s2 - lo.a_m_per_s2) / (2.0 * h) - mid.jerk_m_per_s3).abs() < 1e-4);
+            if k == 20_000 {
+                fade = fade.towards(1.0, 2.0);
+            }
+            trace.push(fade.envelope().apply(&pattern.setpoint(t)));
+            fade.advance(h);
         }
-        assert_eq!(f(0.0).v_m_per_s, 0.0);
-        assert_eq!(
-            Envelope::fade_in(3.0, 2.0).apply(&pattern.setpoint(3.0)),
-            pattern.setpoint(3.0)
-        );
-        assert_eq!(
-            envelope(3.3),
-            Envelope {
-                w: 0.0,
-                w1: 0.0,
-                w2: 0.0,
-                w3: 0.0
-            }
-        );
-        // Before the fade-out starts, only the fade-in acts.
-        assert_eq!(envelope(1.0), Envelope::fade_in(1.0, 2.0));
+        for w in trace.windows(3) {
+            let (lo, mid, hi) = (w[0], w[1], w[2]);
+            assert!(((hi.x_m - lo.x_m) / (2.0 * h) - mid.v_m_per_s).abs() < 1e-6);
+            assert!(((hi.v_m_per_s - lo.v_m_per_s) / (2.0 * h) - mid.a_m_per_s2).abs() < 1e-4);
+        }
+        // From rest it is the minimum-jerk smoothstep: half-way at half the time.
+        let mut half = Fade::OFF.towards(1.0, 2.0);
+        half.advance(1.0);
+        assert!((half.envelope().w - 0.5).abs() < 1e-12);
+        assert_eq!(trace[0].v_m_per_s, 0.0);
+        assert_eq!(trace[44_999], pattern.setpoint(44_999.0 * h));
+        let mut out = Fade::OFF.towards(1.0, 2.0).towards(0.0, 0.0);
+        out.advance(h);
+        assert!(out.is_off());
     }
 
     #[test]

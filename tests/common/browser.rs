@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 use std::net::{TcpListener, TcpStream};
+use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -36,7 +37,10 @@ impl Browser {
     /// A fresh browser (its own profile directory) with a laptop-sized window.
     pub async fn start(width: u32, height: u32) -> Self {
         let port = free_port();
+        // Its own process group: chromium is chromedriver's child, and a test that panics
+        // must not leave browsers running (see Drop).
         let driver = Command::new(CHROMEDRIVER)
+            .process_group(0)
             .arg(format!("--port={port}"))
             .stdout(Stdio::null())
             .stderr(Stdio::null())
@@ -186,11 +190,32 @@ impl Browser {
                     return;
                 }
             }
-            assert!(
-                start.elapsed() < timeout,
-                "the device page never showed mode {mode} within {timeout:?}; last {last:?}"
-            );
+            if start.elapsed() > timeout {
+                let shot = self.screenshot("failure").await;
+                let notices = match client.find(Locator::Css("#notices")).await {
+                    Ok(n) => n.text().await.unwrap_or_default(),
+                    Err(_) => String::new(),
+                };
+                panic!(
+                    "the device page never showed mode {mode} within {timeout:?}; last {last:?}; \
+                     notices: {notices:?} ({})",
+                    shot.display()
+                );
+            }
         }
+    }
+
+    /// Scrolls the element to the top of the window (below the sticky header), for a
+    /// screenshot of that part of the page.
+    pub async fn scroll_to(&self, css: &str) {
+        self.find(css).await;
+        self.client
+            .execute(
+                "const top = arguments[0] === 'top' ? 0 : document.querySelector(arguments[0]).getBoundingClientRect().top + scrollY - 90; scrollTo(0, top);",
+                vec![serde_json::Value::String(css.to_owned())],
+            )
+            .await
+            .unwrap();
     }
 
     /// Saves a PNG of the viewport to `target/screenshots/NAME.png` (or under
@@ -209,16 +234,18 @@ impl Browser {
         path
     }
 
-    pub async fn close(mut self) {
+    pub async fn close(self) {
         let _ = self.client.clone().close().await;
-        let _ = self.driver.kill();
-        let _ = self.driver.wait();
     }
 }
 
 impl Drop for Browser {
+    /// Kills chromedriver with every browser it started (the whole process group).
     fn drop(&mut self) {
-        let _ = self.driver.kill();
+        let _ = Command::new("kill")
+            .args(["-KILL", "--", &format!("-{}", self.driver.id())])
+            .status();
+        let _ = self.driver.wait();
     }
 }
 

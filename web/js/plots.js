@@ -14,24 +14,24 @@ const DEG = 180 / Math.PI;
 export function liveLayout(device, torqueJoint = 1) {
   if (device === 'bws') {
     return [
-      { title: 'Chair position: set vs actual', unit: 'mm', series: [['bws/x_d', 'x set', 1e3, true], ['bws/x', 'x', 1e3]] },
-      { title: 'Support force', unit: 'N', series: [['bws/support_force', 'support force', 1]] },
-      { title: 'Motor torque and its parts', unit: 'N m', series: [['bws/m_z', 'M_Z', 1], ['bws/m_z_pd', 'PD part', 1, true], ['bws/m_z_comp', 'compensation', 1, true]] },
-      { title: 'Drum angle: set vs actual', unit: '°', series: [['bws/phi_d', 'φ set', DEG, true], ['bws/phi', 'φ', DEG]] },
-      { title: 'Errors', unit: 'mm / °', series: [['bws/e_p', 'position error (mm)', 1e3], ['bws/e_a', 'angle error (°)', DEG]] },
+      { name: 'Chair position', title: 'Chair position: set vs actual', unit: 'mm', series: [['bws/x_d', 'x set', 1e3, true], ['bws/x', 'x', 1e3]] },
+      { name: 'Support force', title: 'Support force', unit: 'N', series: [['bws/support_force', 'support force', 1]] },
+      { name: 'Motor torque', title: 'Motor torque and its parts', unit: 'N m', series: [['bws/m_z', 'M_Z', 1], ['bws/m_z_pd', 'PD part', 1, true], ['bws/m_z_comp', 'compensation', 1, true]] },
+      { name: 'Drum angle', title: 'Drum angle: set vs actual', unit: '°', series: [['bws/phi_d', 'φ set', DEG, true], ['bws/phi', 'φ', DEG]] },
+      { name: 'Errors', title: 'Errors', unit: 'mm / °', series: [['bws/e_p', 'position error (mm)', 1e3], ['bws/e_a', 'angle error (°)', DEG]] },
     ];
   }
   const j = JOINTS[torqueJoint];
   return [
     {
-      title: 'Joint angles: set (pale) vs actual', unit: '°',
+      name: 'Joint angles', title: 'Joint angles: set (pale) vs actual', unit: '°',
       series: JOINTS.flatMap((name) => [[`limb3/${name}/q_set`, `${name} set`, DEG, true], [`limb3/${name}/q`, name, DEG]]),
       pairs: true,
     },
-    { title: 'Tracking error', unit: '°', series: JOINTS.map((name) => [`limb3/${name}/e`, name, DEG]) },
-    { title: 'Interaction force at the cuffs', unit: 'N', series: JOINTS.map((name, i) => [`limb3/${name}/cuff_force`, CUFFS[i], 1]) },
+    { name: 'Tracking error', title: 'Tracking error', unit: '°', series: JOINTS.map((name) => [`limb3/${name}/e`, name, DEG]) },
+    { name: 'Interaction force', title: 'Interaction force at the cuffs', unit: 'N', series: JOINTS.map((name, i) => [`limb3/${name}/cuff_force`, CUFFS[i], 1]) },
     {
-      title: `${j[0].toUpperCase()}${j.slice(1)} torque and its parts`, unit: 'N m',
+      name: `${j[0].toUpperCase()}${j.slice(1)} torque`, title: `${j[0].toUpperCase()}${j.slice(1)} torque and its parts`, unit: 'N m',
       series: [[`limb3/${j}/tau`, 'τ total', 1], [`limb3/${j}/tau_position`, 'position (PD) part', 1, true],
         [`limb3/${j}/tau_force`, 'force part', 1, true], [`limb3/${j}/tau_ref`, 'reference τ', 1, true]],
     },
@@ -57,8 +57,8 @@ function baseOptions(plot, width, height, extra = {}) {
     width,
     height,
     title: plot.title,
-    legend: { live: true },
-    scales: { x: { time: false } },
+    legend: { live: false },
+    scales: { x: { time: false }, y: { range: safeRange } },
     axes: [
       { label: 's', size: 36, stroke: '#333', grid: { stroke: '#e6e6e6' } },
       { label: plot.unit, size: 56, stroke: '#333', grid: { stroke: '#e6e6e6' } },
@@ -68,13 +68,23 @@ function baseOptions(plot, width, height, extra = {}) {
   };
 }
 
+// uPlot's own range for finite data; a fixed one when a plot has no number yet (all gaps),
+// where its tick search would otherwise never end.
+function safeRange(u, min, max) {
+  if (!Number.isFinite(min) || !Number.isFinite(max)) return [0, 1];
+  return uPlot.rangeNum(min, max, 0.1, true);
+}
+
+// Missing values are gaps (null) for uPlot, never NaN.
+const gap = (v) => (Number.isFinite(v) ? v : null);
+
 function widthOf(el) {
   return Math.max(280, Math.floor(el.getBoundingClientRect().width || 600));
 }
 
 // A fixed-capacity ring per series: a live plot keeps the last `windowS` seconds.
 export class RollingChart {
-  constructor(container, plot, { windowS = 10, pointsPerS = 480, height = 220 } = {}) {
+  constructor(container, plot, { windowS = 10, pointsPerS = 480, height = 190 } = {}) {
     this.plot = plot;
     this.capacity = Math.ceil(windowS * pointsPerS);
     this.windowS = windowS;
@@ -123,7 +133,7 @@ export class RollingChart {
     const start = (this.head - n + this.capacity) % this.capacity;
     const take = (ring) => {
       const out = new Array(n);
-      for (let k = 0; k < n; k++) out[k] = ring[(start + k) % this.capacity];
+      for (let k = 0; k < n; k++) out[k] = gap(ring[(start + k) % this.capacity]);
       return out;
     };
     const t = take(this.t);
@@ -154,7 +164,10 @@ export class RollingChart {
 export function windowToColumns(window, plot) {
   const byName = new Map(window.series.map((s) => [s.name, s]));
   if (!window.decimated) {
-    return [window.t_s, ...plot.series.map(([name, , scale]) => (byName.get(name)?.values ?? []).map((v) => v * scale))];
+    return [window.t_s, ...plot.series.map(([name, , scale]) => {
+      const values = byName.get(name)?.values;
+      return window.t_s.map((_, k) => gap((values?.[k] ?? NaN) * scale));
+    })];
   }
   const t = [];
   const cols = plot.series.map(() => []);
@@ -164,7 +177,7 @@ export function windowToColumns(window, plot) {
     t.push(window.t_s[k], (window.t_s[k] + next) / 2);
     plot.series.forEach(([name, , scale], s) => {
       const series = byName.get(name);
-      cols[s].push((series?.min?.[k] ?? NaN) * scale, (series?.max?.[k] ?? NaN) * scale);
+      cols[s].push(gap((series?.min?.[k] ?? NaN) * scale), gap((series?.max?.[k] ?? NaN) * scale));
     });
   }
   return [t, ...cols];
@@ -177,6 +190,8 @@ export function staticChart(container, plot, data, { height = 240, onZoom } = {}
   el.className = 'chart';
   container.append(el);
   const options = baseOptions(plot, widthOf(container), height, {
+    // Hovering a stored plot reads its values off the legend.
+    legend: { live: true },
     cursor: { drag: { x: true, y: false, setScale: false } },
     hooks: {
       setSelect: [(u) => {

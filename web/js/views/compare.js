@@ -35,6 +35,7 @@ export async function render(main, params) {
     const columns = [joined[0], ...plot.series.flatMap((_, i) => [joined[1 + i], joined[1 + n + i]])];
     const overlaid = {
       ...plot,
+      title: `${plot.name}: session ${a.id} solid, ${b.id} pale`,
       pairs: true,
       series: plot.series.flatMap(([name, label, scale]) => [[name, `${a.id}: ${label}`, scale, false], [name, `${b.id}: ${label}`, scale, true]]),
     };

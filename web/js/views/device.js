@@ -389,6 +389,9 @@ class LiveView {
   }
 
   onFrame(frame) {
+    // Frames of the previous device's channels can arrive just after a profile change.
+    const names = Object.keys(frame.series ?? frame.min ?? {});
+    if (!names.some((n) => this.channels?.includes(n))) return;
     this.frames++;
     this.lost += frame.lost_ticks ?? 0;
     this.droppedFrames += frame.dropped_frames ?? 0;

@@ -97,7 +97,7 @@ function trajectoriesCard(items, app) {
 
 // Tracking over the patient's completed Runs (limb) or BWS sessions: one point per session.
 function progressCard(sessions) {
-  const card = h('section', { class: 'card' }, h('h2', {}, 'Progress'));
+  const card = h('section', { class: 'card', id: 'progress' }, h('h2', {}, 'Progress'));
   const done = sessions.filter((s) => s.metrics && s.outcome === 'completed').reverse();
   const runs = done.filter((s) => s.metrics.device === 'limb3' && s.mode === 'run');
   const bws = done.filter((s) => s.metrics.device === 'bws');
