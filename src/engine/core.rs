@@ -1203,23 +1203,6 @@ struct Envelope {
 }
 
 impl Envelope {
-    const ONE: Self = Self {
-        w: 1.0,
-        w1: 0.0,
-        w2: 0.0,
-        w3: 0.0,
-    };
-
-    /// The product of two envelopes (Leibniz's rule).
-    fn times(&self, o: &Self) -> Self {
-        Self {
-            w: self.w * o.w,
-            w1: self.w1 * o.w + self.w * o.w1,
-            w2: self.w2 * o.w + 2.0 * self.w1 * o.w1 + self.w * o.w2,
-            w3: self.w3 * o.w + 3.0 * self.w2 * o.w1 + 3.0 * self.w1 * o.w2 + self.w * o.w3,
-        }
-    }
-
     fn apply(&self, p: &PassiveSetpoint) -> PassiveSetpoint {
         let Self { w, w1, w2, w3 } = *self;
         PassiveSetpoint {
