@@ -147,6 +147,7 @@ async fn run(args: ServeArgs) -> Result<(), ServeError> {
     println!("rehab-console listening on http://{addr}");
     println!("  database: {}", db.display());
     println!("  device: {} (profile {})", profile.device, profile.name);
+    println!("  console: http://{addr}/ (log in in a browser)");
     println!("  API documentation: http://{addr}/api/docs");
     if let Some(note) = admin_note {
         println!("{note}");

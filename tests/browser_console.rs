@@ -336,7 +336,9 @@ async fn a_therapist_runs_the_whole_workflow_in_the_browser() {
     // The patient's page: the trend over Runs, and two Runs compared.
     b.goto(&server.url(&format!("/#/patients/{patient_id}")))
         .await;
-    b.find("section.card .chart").await;
+    b.find("#progress .chart").await;
+    b.scroll_to("#progress").await;
+    b.screenshot("patient-progress").await;
     b.click(&format!("input[data-session='{run_id}']")).await;
     b.click(&format!("input[data-session='{}']", stopped["id"]))
         .await;

@@ -596,16 +596,23 @@ fn trained_trajectory_replays_within_bound_of_the_offline_simulation() {
     }
 }
 
-#[test]
-fn bws_holds_a_ramped_support_force_and_follows_its_pattern() {
+/// The simulated BWS unit supporting `support_force_n` with the healthy-gait pattern,
+/// just started.
+fn bws_rig_started(support_force_n: f64) -> Rig<SimBwsDevice> {
     let sim = BwsSim::new(BwsSimConfig::default(), BwsState::default());
     let mut rig = Rig::new(SimBwsDevice::new(sim), EngineConfig::default());
     rig.send(EngineCommand::SetBwsOptions(BwsOptions {
-        support_force_n: 300.0,
+        support_force_n,
         pattern: PassivePattern::HealthyGait,
         ..Default::default()
     }));
     rig.request(Request::StartBws);
+    rig
+}
+
+#[test]
+fn bws_holds_a_ramped_support_force_and_follows_its_pattern() {
+    let mut rig = bws_rig_started(300.0);
     rig.run(5000, true);
     assert_eq!(rig.core.mode(), Mode::Bws);
     // The rope force swings with the gait (the chair's mass accelerates); its mean over the
@@ -807,14 +814,7 @@ fn bws_support_can_change_mid_session_but_its_pattern_cannot() {
 /// supervisor); resuming fades it back in.
 #[test]
 fn bws_stop_and_pause_mid_stride_fade_the_pattern_without_a_jump() {
-    let sim = BwsSim::new(BwsSimConfig::default(), BwsState::default());
-    let mut rig = Rig::new(SimBwsDevice::new(sim), EngineConfig::default());
-    rig.send(EngineCommand::SetBwsOptions(BwsOptions {
-        support_force_n: 200.0,
-        pattern: PassivePattern::HealthyGait,
-        ..Default::default()
-    }));
-    rig.request(Request::StartBws);
+    let mut rig = bws_rig_started(200.0);
     rig.run(3100, true);
     rig.request(Request::Pause);
     rig.run(2500, true);
@@ -846,14 +846,7 @@ fn bws_stop_and_pause_mid_stride_fade_the_pattern_without_a_jump() {
 /// set-point jump by half a stride and the motor torque trip the supervisor.
 #[test]
 fn bws_resumed_mid_fade_out_continues_without_a_jump() {
-    let sim = BwsSim::new(BwsSimConfig::default(), BwsState::default());
-    let mut rig = Rig::new(SimBwsDevice::new(sim), EngineConfig::default());
-    rig.send(EngineCommand::SetBwsOptions(BwsOptions {
-        support_force_n: 200.0,
-        pattern: PassivePattern::HealthyGait,
-        ..Default::default()
-    }));
-    rig.request(Request::StartBws);
+    let mut rig = bws_rig_started(200.0);
     rig.run(3100, true);
     for pause_ticks in [300, 1000, 1700] {
         rig.request(Request::Pause);
