@@ -231,7 +231,9 @@ export function trendChart(container, title, unit, labels, columns) {
     width: widthOf(container),
     height: 240,
     title,
-    scales: { x: { time: true } },
+    // A minute either side at least: one session (or a day's few) would otherwise spread
+    // over years.
+    scales: { x: { time: true, range: (u, min, max) => { const pad = Math.max(60, (max - min) * 0.05); return [min - pad, max + pad]; } } },
     axes: [{ stroke: '#333', grid: { stroke: '#e6e6e6' } }, { label: unit, size: 60, stroke: '#333', grid: { stroke: '#e6e6e6' } }],
     series: [{ label: 'session' }, ...labels.map((label, i) => ({ label, stroke: COLORS[i % COLORS.length], width: 2, spanGaps: true, points: { show: true, size: 8, fill: COLORS[i % COLORS.length] } }))],
   }, columns, el);

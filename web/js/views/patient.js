@@ -98,11 +98,12 @@ function trajectoriesCard(items, app) {
 // Tracking over the patient's completed Runs (limb) or BWS sessions: one point per session.
 function progressCard(sessions) {
   const card = h('section', { class: 'card', id: 'progress' }, h('h2', {}, 'Progress'));
-  const done = sessions.filter((s) => s.metrics && s.outcome === 'completed').reverse();
+  // Stopped sessions count too: a Run cut short still shows how well the limb tracked.
+  const done = sessions.filter((s) => s.metrics && ['completed', 'stopped'].includes(s.outcome)).reverse();
   const runs = done.filter((s) => s.metrics.device === 'limb3' && s.mode === 'run');
   const bws = done.filter((s) => s.metrics.device === 'bws');
   if (runs.length < 1 && bws.length < 1) {
-    card.append(h('p', { class: 'empty' }, 'The trend appears after the first completed Run.'));
+    card.append(h('p', { class: 'empty' }, 'The trend appears after the first Run.'));
     return card;
   }
   const holder = h('div', { class: 'chart-holder' });
