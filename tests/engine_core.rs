@@ -596,6 +596,21 @@ fn trained_trajectory_replays_within_bound_of_the_offline_simulation() {
     }
 }
 
+/// The BWS set-point never jumps (per tick it moves at most as fast as the gait, ~0.08 m/s)
+/// and the motor torque stays under the supervisor's limit throughout.
+fn assert_smooth_bws_setpoint(samples: &[EngineSample]) {
+    let limits = EngineConfig::default().limits;
+    let mut worst_step = 0.0f64;
+    for w in samples.windows(2) {
+        worst_step = worst_step.max((w[1].bws.x_d - w[0].bws.x_d).abs());
+        assert!(w[1].bws.m_z.abs() < limits.bws_motor_torque_max_nm);
+    }
+    assert!(
+        worst_step < 2e-4,
+        "set-point jumped {worst_step} m in one tick"
+    );
+}
+
 /// The simulated BWS unit supporting `support_force_n` with the healthy-gait pattern,
 /// just started.
 fn bws_rig_started(support_force_n: f64) -> Rig<SimBwsDevice> {
@@ -824,17 +839,7 @@ fn bws_stop_and_pause_mid_stride_fade_the_pattern_without_a_jump() {
     rig.request(Request::Stop);
     rig.run(3000, true);
     assert_eq!(rig.core.mode(), Mode::Idle, "{:?}", rig.events);
-    let limits = EngineConfig::default().limits;
-    let mut worst_step = 0.0f64;
-    for w in rig.samples.windows(2) {
-        // Per-tick change of the set-point: the gait moves at most ~0.08 m/s.
-        worst_step = worst_step.max((w[1].bws.x_d - w[0].bws.x_d).abs());
-        assert!(w[1].bws.m_z.abs() < limits.bws_motor_torque_max_nm);
-    }
-    assert!(
-        worst_step < 2e-4,
-        "set-point jumped {worst_step} m in one tick"
-    );
+    assert_smooth_bws_setpoint(&rig.samples);
     // Still, after the fade-out: held at the middle, tracking within micrometres.
     let last = rig.samples.last().unwrap();
     assert_eq!(last.bws.x_d, 0.0);
@@ -860,14 +865,5 @@ fn bws_resumed_mid_fade_out_continues_without_a_jump() {
             rig.events
         );
     }
-    let limits = EngineConfig::default().limits;
-    let mut worst_step = 0.0f64;
-    for w in rig.samples.windows(2) {
-        worst_step = worst_step.max((w[1].bws.x_d - w[0].bws.x_d).abs());
-        assert!(w[1].bws.m_z.abs() < limits.bws_motor_torque_max_nm);
-    }
-    assert!(
-        worst_step < 2e-4,
-        "set-point jumped {worst_step} m in one tick"
-    );
+    assert_smooth_bws_setpoint(&rig.samples);
 }
