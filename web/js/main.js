@@ -182,7 +182,7 @@ export async function stopDevice() {
         notify('Stopped.');
         return;
       } catch (e) {
-        if (e.status >= 400 && e.status < 500 && e.status !== 409) throw e;
+        // Nothing to stop; any other failure (lost claim, no answer) falls through to the e-stop.
         if (e.status === 409 && ['idle', 'protective_stop'].includes(app.device?.mode?.mode)) return;
       }
     }
