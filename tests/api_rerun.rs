@@ -84,15 +84,7 @@ async fn session_and_live_recordings_read_back_equal_to_the_stored_samples() {
 
     // The live file: everything the server streamed while it ran.
     server.stop();
-    let check = Command::new("python3")
-        .arg(CHECKER)
-        .args(["live", live_rrd.to_str().unwrap(), "limb3/knee/q", "1500"])
-        .output()
-        .unwrap();
-    let said = String::from_utf8_lossy(&check.stdout).to_string()
-        + &String::from_utf8_lossy(&check.stderr);
-    assert!(check.status.success(), "{said}");
-    println!("{said}");
+    assert_live_recording(&live_rrd);
 }
 
 /// Live logging over gRPC to Rerun's own receiver (`rerun --save`, the viewer's server
@@ -141,9 +133,15 @@ async fn live_logging_reaches_a_rerun_grpc_server() {
         .args(["-INT", &receiver.id().to_string()])
         .status();
     let _ = receiver.wait();
+    assert_live_recording(&received);
+}
+
+/// A live recording holds at least 1500 values of the knee's angle, ticks increasing
+/// (`check_rrd.py live`).
+fn assert_live_recording(path: &std::path::Path) {
     let check = Command::new("python3")
         .arg(CHECKER)
-        .args(["live", received.to_str().unwrap(), "limb3/knee/q", "1500"])
+        .args(["live", path.to_str().unwrap(), "limb3/knee/q", "1500"])
         .output()
         .unwrap();
     let said = String::from_utf8_lossy(&check.stdout).to_string()

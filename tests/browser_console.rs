@@ -29,6 +29,13 @@ fn number(text: &str) -> f64 {
         .unwrap_or_else(|_| panic!("a number: {text:?}"))
 }
 
+/// Types the credentials into the login form and submits it.
+async fn submit_login(b: &Browser, username: &str, password: &str) {
+    b.fill("input[name=username]", username).await;
+    b.fill("input[name=password]", password).await;
+    b.click("form.login button[type=submit]").await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_therapist_runs_the_whole_workflow_in_the_browser() {
     if !browser::available() {
@@ -40,9 +47,7 @@ async fn a_therapist_runs_the_whole_workflow_in_the_browser() {
 
     // Log in: a wrong password is answered on the form, not as raw JSON.
     b.goto(&server.url("/")).await;
-    b.fill("input[name=username]", "admin").await;
-    b.fill("input[name=password]", "not-the-password").await;
-    b.click("form.login button[type=submit]").await;
+    submit_login(&b, "admin", "not-the-password").await;
     let error = b
         .wait_text("form.login .form-error", SECONDS_5, |t| !t.is_empty())
         .await;
@@ -406,9 +411,7 @@ async fn body_weight_support_from_the_console() {
     server.user(&api, "rita", "reviewer").await;
     let b = Browser::start(1400, 1000).await;
     b.goto(&server.url("/")).await;
-    b.fill("input[name=username]", "admin").await;
-    b.fill("input[name=password]", ADMIN_PASSWORD).await;
-    b.click("form.login button[type=submit]").await;
+    submit_login(&b, "admin", ADMIN_PASSWORD).await;
     b.find("#who .user").await;
 
     b.goto(&server.url(&format!("/#/device?patient={patient}")))
@@ -474,9 +477,7 @@ async fn body_weight_support_from_the_console() {
 
     // A reviewer: the live view, no commands, the stop button disabled.
     b.click("#who button").await;
-    b.fill("input[name=username]", "rita").await;
-    b.fill("input[name=password]", "rita-password").await;
-    b.click("form.login button[type=submit]").await;
+    submit_login(&b, "rita", "rita-password").await;
     b.wait_text("#who .role", SECONDS_5, |t| {
         t.eq_ignore_ascii_case("reviewer")
     })
