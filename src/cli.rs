@@ -60,6 +60,19 @@ pub struct EmulateBoardArgs {
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long, value_parser = parse_duration)]
     pub seconds: Option<f64>,
+    /// Which board: the limb's (`limb3`) or the BWS unit's servo interface (`bws`).
+    #[arg(long, default_value = "limb3", value_parser = ["limb3", "bws"])]
+    pub device: String,
+    /// BWS only: the patient's load on the harness, N (`F` of eq. 1).
+    #[arg(long, default_value_t = 0.0, value_parser = parse_load)]
+    pub load_n: f64,
+}
+
+fn parse_load(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=750.0).contains(&v) => Ok(v),
+        _ => Err(format!("{s:?} is not a load between 0 and 750 N")),
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -604,8 +617,11 @@ fn parse_fault(line: &str) -> Option<crate::device::emulator::BoardFault> {
 }
 
 fn emulate_board(args: &EmulateBoardArgs) -> Result<(), CliError> {
-    use crate::device::serial::Limb3Calibration;
+    use crate::device::emulator::{BwsBoard, Limb3Board};
+    use crate::device::serial::{BwsCalibration, Limb3Calibration};
+    use crate::device::sim::bws::{BwsSim, BwsSimConfig};
     use crate::device::sim::limb3::{Limb3Sim, Limb3SimConfig};
+    use crate::device::sim::servo::{SpeedServo, SpeedServoConfig};
     use serialport::SerialPort;
     let (master, slave) = serialport::TTYPort::pair()?;
     let slave_path = slave.name().unwrap_or_default();
@@ -619,14 +635,44 @@ fn emulate_board(args: &EmulateBoardArgs) -> Result<(), CliError> {
         std::fs::remove_file(link)?;
     }
     std::os::unix::fs::symlink(&slave_path, link)?;
-    let sim = Limb3Sim::new(Limb3SimConfig::default(), None, [0.0; 3], [0.0; 3])?;
-    let mut board = crate::device::emulator::spawn(
-        Box::new(master),
-        sim,
-        Limb3Calibration::default(),
-        std::time::Duration::from_millis(1),
-    )?;
-    eprintln!("board emulator on {slave_path}, linked at {}: 1 kHz limb sensor frames; faults on stdin (corrupt, drop N, swap, silent, disconnect, restart)", link.display());
+    let period = std::time::Duration::from_millis(1);
+    let what = format!(
+        "board emulator on {slave_path}, linked at {}: 1 kHz {} sensor frames",
+        link.display(),
+        args.device
+    );
+    let sent = if args.device == "bws" {
+        let config = BwsSimConfig::default();
+        let servo = SpeedServo::new(SpeedServoConfig::default(), config.plant.inertia_kgm2);
+        let sim = BwsSim::new(config, crate::model::bws::BwsState::default());
+        let board = BwsBoard::new(sim, servo, BwsCalibration::default(), args.load_n);
+        eprintln!("{what} (speed-mode servo, load {} N)", args.load_n);
+        serve_board(
+            crate::device::emulator::spawn(Box::new(master), board, period)?,
+            args.seconds,
+        )?
+    } else {
+        let sim = Limb3Sim::new(Limb3SimConfig::default(), None, [0.0; 3], [0.0; 3])?;
+        let board = Limb3Board::new(sim, Limb3Calibration::default());
+        eprintln!("{what}");
+        serve_board(
+            crate::device::emulator::spawn(Box::new(master), board, period)?,
+            args.seconds,
+        )?
+    };
+    drop(slave);
+    let _ = std::fs::remove_file(link);
+    eprintln!("board emulator stopped after {sent} frames");
+    Ok(())
+}
+
+/// Runs an emulated board until `seconds` pass (or forever), injecting the faults typed on
+/// stdin; returns the frames it sent.
+fn serve_board<P: crate::device::emulator::BoardPlant>(
+    mut board: crate::device::emulator::EmulatorHandle<P>,
+    seconds: Option<f64>,
+) -> Result<u64, CliError> {
+    eprintln!("faults on stdin: corrupt, drop N, swap, silent, disconnect, restart");
     let (mut faults_tx, mut faults_rx) = rtrb::RingBuffer::new(16);
     std::thread::Builder::new()
         .name("board-console".into())
@@ -641,7 +687,7 @@ fn emulate_board(args: &EmulateBoardArgs) -> Result<(), CliError> {
             }
         })?;
     let began = std::time::Instant::now();
-    let limit = args.seconds.map(std::time::Duration::from_secs_f64);
+    let limit = seconds.map(std::time::Duration::from_secs_f64);
     while limit.is_none_or(|l| began.elapsed() < l) {
         while let Ok(f) = faults_rx.pop() {
             eprintln!("injecting {f:?}");
@@ -651,8 +697,5 @@ fn emulate_board(args: &EmulateBoardArgs) -> Result<(), CliError> {
     }
     let sent = board.frames_sent();
     board.stop();
-    drop(slave);
-    let _ = std::fs::remove_file(link);
-    eprintln!("board emulator stopped after {sent} frames");
-    Ok(())
+    Ok(sent)
 }

@@ -224,7 +224,8 @@ async fn first_admin(store: &Store) -> Result<Option<String>, ServeError> {
 }
 
 /// On a database without device profiles: the simulated limb (with a simulated therapist
-/// for Training) and the simulated BWS unit.
+/// for Training) and the simulated BWS unit, with its law's torque or behind a speed-mode
+/// drive.
 async fn seed_profiles(store: &Store) -> Result<(), ServeError> {
     if store.list_profiles(PageQuery::default()).await?.total > 0 {
         return Ok(());
@@ -235,6 +236,15 @@ async fn seed_profiles(store: &Store) -> Result<(), ServeError> {
             "Simulated BWS unit",
             DeviceProfile::SimBws {
                 sim: BwsSimConfig::default(),
+                speed_servo: None,
+            },
+        ),
+        // The hardware's cascade (law at 1 kHz, drive in speed mode), to try without it.
+        (
+            "Simulated BWS unit, speed-mode drive",
+            DeviceProfile::SimBws {
+                sim: BwsSimConfig::default(),
+                speed_servo: Some(Default::default()),
             },
         ),
     ] {

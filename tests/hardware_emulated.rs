@@ -13,16 +13,24 @@
 use std::sync::Mutex;
 use std::time::Duration;
 
+use rehab_console::control::bws::BwsControllerKind;
 use rehab_console::control::trajectory::Limb3Trajectory;
-use rehab_console::device::emulator::{self, BoardFault, EmulatorHandle};
-use rehab_console::device::serial::{Limb3Calibration, SerialConfig, SerialLimb3Device};
-use rehab_console::device::sim::device::SimLimb3Device;
+use rehab_console::control::trajectory::PassivePattern;
+use rehab_console::device::emulator::{self, BoardFault, BwsBoard, EmulatorHandle, Limb3Board};
+use rehab_console::device::serial::{
+    BwsCalibration, Limb3Calibration, SerialBwsConfig, SerialBwsDevice, SerialConfig,
+    SerialLimb3Device,
+};
+use rehab_console::device::sim::bws::{BwsSim, BwsSimConfig};
+use rehab_console::device::sim::device::{SimBwsDevice, SimLimb3Device};
 use rehab_console::device::sim::disturbance::DisturbanceSpec;
 use rehab_console::device::sim::limb3::{Limb3Sim, Limb3SimConfig};
+use rehab_console::device::sim::servo::{SpeedServo, SpeedServoConfig};
 use rehab_console::device::{Device, DeviceError};
 use rehab_console::engine::clock::{Clock, RealClock};
 use rehab_console::engine::core::{
-    EngineCommand, EngineConfig, EngineCore, EngineEvent, EngineQueues, EngineSample, ModeTag,
+    BwsOptions, EngineCommand, EngineConfig, EngineCore, EngineEvent, EngineQueues, EngineSample,
+    ModeTag,
 };
 use rehab_console::engine::mode::{JointMask, Mode, Request};
 use rehab_console::engine::recording::trained_trajectory;
@@ -34,16 +42,14 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// A fault, the stop cause it must produce, and within how many ticks.
 type FaultCase = (BoardFault, fn(&StopCause) -> bool, u64);
 
-fn board_with(sim: Limb3Sim, config: SerialConfig) -> (SerialLimb3Device, EmulatorHandle) {
+fn board_with(
+    sim: Limb3Sim,
+    config: SerialConfig,
+) -> (SerialLimb3Device, EmulatorHandle<Limb3Board>) {
     let (master, mut slave) = TTYPort::pair().unwrap();
     slave.set_timeout(Duration::from_millis(1)).unwrap();
-    let emu = emulator::spawn(
-        Box::new(master),
-        sim,
-        Limb3Calibration::default(),
-        Duration::from_millis(1),
-    )
-    .unwrap();
+    let board = Limb3Board::new(sim, Limb3Calibration::default());
+    let emu = emulator::spawn(Box::new(master), board, Duration::from_millis(1)).unwrap();
     let mut device = SerialLimb3Device::with_port(config, Box::new(slave)).unwrap();
     assert!(
         device.wait_until_ready(Duration::from_secs(2)),
@@ -52,12 +58,37 @@ fn board_with(sim: Limb3Sim, config: SerialConfig) -> (SerialLimb3Device, Emulat
     (device, emu)
 }
 
+/// The BWS unit at rest behind a speed-mode drive, as the emulated board and as the
+/// in-process simulator: the same plant and drive, only the link differs.
+fn bws_plant() -> (BwsSim, SpeedServo) {
+    let config = BwsSimConfig::default();
+    let servo = SpeedServo::new(SpeedServoConfig::default(), config.plant.inertia_kgm2);
+    (
+        BwsSim::new(config, rehab_console::model::bws::BwsState::default()),
+        servo,
+    )
+}
+
+fn bws_board(config: SerialBwsConfig) -> (SerialBwsDevice, EmulatorHandle<BwsBoard>) {
+    let (master, mut slave) = TTYPort::pair().unwrap();
+    slave.set_timeout(Duration::from_millis(1)).unwrap();
+    let (sim, servo) = bws_plant();
+    let board = BwsBoard::new(sim, servo, BwsCalibration::default(), 0.0);
+    let emu = emulator::spawn(Box::new(master), board, Duration::from_millis(1)).unwrap();
+    let mut device = SerialBwsDevice::with_port(config, Box::new(slave)).unwrap();
+    assert!(
+        device.wait_until_ready(Duration::from_secs(2)),
+        "the emulated BWS board never spoke"
+    );
+    (device, emu)
+}
+
 /// This VM pauses all threads for a few milliseconds now and then (`bench engine` sees 3-4
 /// ms outliers), which the default 3-tick silence limit turns into a stop every few seconds.
 /// The link here tolerates 10 ticks; every other fault is found by what arrives, not by
 /// waiting, and keeps its two-tick bound.
-fn tolerant_link() -> (SerialConfig, EngineConfig) {
-    let mut link = SerialConfig::new("pty");
+fn tolerant_link<C: Default>() -> (rehab_console::device::serial::LinkConfig<C>, EngineConfig) {
+    let mut link = rehab_console::device::serial::LinkConfig::new("pty");
     link.silent_after_ticks = 10;
     let mut engine = EngineConfig::default();
     engine.limits.stale_ticks = 11;
@@ -124,10 +155,10 @@ fn first_stop(events: &[EngineEvent]) -> Option<(u64, StopCause)> {
     })
 }
 
-#[test]
-fn every_link_fault_reaches_the_safe_state_within_two_ticks() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let cases: [FaultCase; 6] = [
+/// Every fault the board can commit, the stop cause it must produce, and within how many
+/// ticks of the board committing it.
+fn fault_cases() -> [FaultCase; 6] {
+    [
         (
             BoardFault::CorruptNext,
             |c| {
@@ -202,11 +233,26 @@ fn every_link_fault_reaches_the_safe_state_within_two_ticks() {
             // The link waits out its tolerance of 10 silent ticks.
             11,
         ),
-    ];
-    for (fault, expected, within) in cases {
-        let (link, engine) = tolerant_link();
-        let (device, mut emu) = board_with(sim_at([0.1, -0.2, 0.1], vec![], None), link);
-        let (mut core, mut q) = EngineCore::new(device, engine);
+    ]
+}
+
+#[test]
+fn every_link_fault_reaches_the_safe_state_within_two_ticks() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    check_every_fault(|| board_with(sim_at([0.1, -0.2, 0.1], vec![], None), tolerant_link().0));
+}
+
+#[test]
+fn every_link_fault_on_the_bws_board_reaches_the_safe_state_within_two_ticks() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    check_every_fault(|| bws_board(tolerant_link().0));
+}
+
+/// Injects each fault into a fresh healthy link from `open` and checks the stop that follows.
+fn check_every_fault<D: Device, P>(open: impl Fn() -> (D, EmulatorHandle<P>)) {
+    for (fault, expected, within) in fault_cases() {
+        let (device, mut emu) = open();
+        let (mut core, mut q) = EngineCore::new(device, tolerant_link::<()>().1);
         let (mut samples, mut events) = (Vec::new(), Vec::new());
         // A healthy link first: no stop in 300 ticks of holding.
         run(&mut core, &mut q, 300, |_, _| {}, &mut samples, &mut events);
@@ -392,42 +438,146 @@ fn training_and_run_over_the_wire_match_the_simulated_device() {
 #[test]
 fn the_emulate_board_command_serves_a_board_at_a_path() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("board");
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_rehab-console"))
-        .args([
-            "emulate-board",
-            "--port",
-            path.to_str().unwrap(),
-            "--seconds",
-            "3",
-        ])
-        .stdin(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    // The link appears once the emulator runs (polling a file is the only signal there is).
-    let began = std::time::Instant::now();
-    while !path.exists() && began.elapsed() < Duration::from_secs(5) {
-        std::thread::sleep(Duration::from_millis(10));
+    for device in ["limb3", "bws"] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("board");
+        let port = path.to_str().unwrap();
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_rehab-console"))
+            .args(["emulate-board", "--port", port, "--seconds", "3"])
+            .args(["--device", device, "--load-n", "0"])
+            .stdin(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // The link appears once the emulator runs (polling a file is the only signal there is).
+        let began = std::time::Instant::now();
+        while !path.exists() && began.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // Opened the way the server will: from a device profile.
+        use rehab_console::device::profile::DeviceProfile;
+        use rehab_console::device::Reading;
+        let profile = if device == "bws" {
+            DeviceProfile::SerialBws {
+                serial: SerialBwsConfig::new(port),
+            }
+        } else {
+            DeviceProfile::SerialLimb3 {
+                serial: SerialConfig::new(port),
+            }
+        };
+        let mut opened = profile.open().unwrap();
+        match opened.read() {
+            Ok(Reading::Limb3(r)) if device == "limb3" => {
+                assert!(r.angle_rad.iter().all(|a| a.abs() < 0.05), "{r:?}");
+            }
+            Ok(Reading::Bws(r)) if device == "bws" => {
+                // Unloaded and undriven: the chair and the motor rest at zero.
+                assert!(r.x_m.abs() < 1e-4 && r.phi_rad.abs() < 0.05, "{r:?}");
+                assert_eq!(opened.bws_drive(), rehab_console::device::BwsDrive::Speed);
+            }
+            other => panic!("{device}: read {other:?}"),
+        }
+        drop(opened);
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("stopped after"), "{stderr}");
+        assert!(
+            stderr.contains(&format!("1 kHz {device} sensor frames")),
+            "{stderr}"
+        );
+        assert!(!path.exists(), "the link is removed on exit");
     }
-    // Opened the way the server will: from a device profile.
-    let profile = rehab_console::device::profile::DeviceProfile::SerialLimb3 {
-        serial: SerialConfig::new(path.to_str().unwrap()),
+}
+
+/// Passive-error statistics of a BWS session's samples after its fade-in and force ramp:
+/// (rms, worst) in metres.
+fn bws_errors(samples: &[EngineSample]) -> (f64, f64) {
+    let late: Vec<f64> = samples
+        .iter()
+        .filter(|s| s.mode == ModeTag::Bws)
+        .skip(3500)
+        .map(|s| s.bws.e_p)
+        .collect();
+    assert!(late.len() > 2000, "{} late BWS samples", late.len());
+    let rms = (late.iter().map(|e| e * e).sum::<f64>() / late.len() as f64).sqrt();
+    (rms, late.iter().fold(0.0, |m, e| m.max(e.abs())))
+}
+
+#[test]
+fn a_bws_session_over_the_wire_matches_the_simulated_speed_mode_unit() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let options = BwsOptions {
+        support_force_n: 0.0,
+        pattern: PassivePattern::PatientGait,
+        controller: BwsControllerKind::PdCompensated,
     };
-    let mut device = profile.open().unwrap();
-    assert_eq!(device.kind(), rehab_console::device::DeviceKind::Limb3);
-    let Ok(rehab_console::device::Reading::Limb3(r)) = device.read() else {
-        panic!("no reading")
+    let start = |q: &mut EngineQueues| {
+        q.commands
+            .push(EngineCommand::SetBwsOptions(options))
+            .unwrap();
+        q.commands
+            .push(EngineCommand::Request(Request::StartBws))
+            .unwrap();
     };
-    assert!(
-        r.angle_rad.iter().all(|a| a.abs() < 0.05),
-        "{:?}",
-        r.angle_rad
+
+    let (link, engine) = tolerant_link();
+    let (device, emu) = bws_board(link);
+    let (mut core, mut q) = EngineCore::new(device, engine);
+    let (mut wire, mut wire_events) = (Vec::new(), Vec::new());
+    run(
+        &mut core,
+        &mut q,
+        300,
+        |_, _| {},
+        &mut wire,
+        &mut wire_events,
     );
-    drop(device);
-    let out = child.wait_with_output().unwrap();
-    assert!(out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("stopped after"));
-    assert!(!path.exists(), "the link is removed on exit");
+    start(&mut q);
+    run(
+        &mut core,
+        &mut q,
+        6000,
+        |_, _| {},
+        &mut wire,
+        &mut wire_events,
+    );
+    drop(core);
+    emu.stop();
+    assert_eq!(first_stop(&wire_events), None, "{wire_events:?}");
+
+    let (sim, servo) = bws_plant();
+    let (mut core, mut q) = EngineCore::new(
+        SimBwsDevice::with_speed_servo(sim, servo),
+        EngineConfig::default(),
+    );
+    let mut simulated = Vec::new();
+    for k in 0..6300 {
+        if k % 100 == 0 {
+            let _ = q.commands.push(EngineCommand::Heartbeat);
+        }
+        if k == 300 {
+            start(&mut q);
+        }
+        core.tick();
+        while let Ok(s) = q.samples.pop() {
+            simulated.push(s);
+        }
+    }
+
+    let (wire_rms, wire_worst) = bws_errors(&wire);
+    let (sim_rms, sim_worst) = bws_errors(&simulated);
+    println!("passive error over the wire: rms {wire_rms:e} m, worst {wire_worst:e} m; simulated: rms {sim_rms:e} m, worst {sim_worst:e} m");
+    // Stated bound: the wire's error within a factor of 2 of the simulated unit's (the link
+    // adds up to a tick of latency and the board's own clock), and both under 0.5 mm of
+    // eq. (20)'s 22 mm swing.
+    assert!(
+        wire_rms < 2.0 * sim_rms + 2e-5 && sim_rms < 2.0 * wire_rms + 2e-5,
+        "rms passive error over the wire {wire_rms} m, simulated {sim_rms} m"
+    );
+    assert!(
+        wire_worst < 5e-4 && sim_worst < 5e-4,
+        "{wire_worst} {sim_worst}"
+    );
 }

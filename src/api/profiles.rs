@@ -19,8 +19,13 @@ fn check(p: &DeviceProfileInput) -> ApiResult<DeviceProfileInput> {
     validate::all_finite("zero_offsets_rad", &p.zero_offsets_rad)?;
     let gains = serde_json::to_value(p.gains).map_err(|e| ApiError::internal(e.to_string()))?;
     super::programmes::check_gains("gains", &gains)?;
-    if let DeviceProfile::SerialLimb3 { serial } = &p.connection {
-        if serial.path.trim().is_empty() {
+    let port = match &p.connection {
+        DeviceProfile::SerialLimb3 { serial } => Some(&serial.path),
+        DeviceProfile::SerialBws { serial } => Some(&serial.path),
+        DeviceProfile::SimLimb3 { .. } | DeviceProfile::SimBws { .. } => None,
+    };
+    if let Some(path) = port {
+        if path.trim().is_empty() {
             return Err(ApiError::invalid(
                 "connection.serial.path",
                 "name the serial port",

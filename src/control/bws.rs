@@ -43,6 +43,24 @@ impl Default for BwsGains {
     }
 }
 
+impl BwsGains {
+    /// Gains for the speed-mode cascade the hardware runs (the PC's law at 1 kHz, the
+    /// drive's speed loop inside it). The seed's hardware ran with "experimentally selected
+    /// settings", not Table 2, and Table 2 cannot work there: held over 1 ms as a set speed,
+    /// the law does not track at all (it diverges, or errs by more than the pattern's swing).
+    /// Eq. (10) feeds the motor angle back into the set speed at `k_s / b_s` = 323 1/s, a rate
+    /// fixed by the plant; with `lambda_a` on top the loop must stay stable for up to three
+    /// ticks of link latency, which `lambda_a = lambda_p = 30` does and `lambda_a = 120` does
+    /// not (`tests/bws_speed_mode.rs`).
+    pub fn speed_mode() -> Self {
+        Self {
+            lambda_a: 30.0,
+            lambda_p: 30.0,
+            ..Self::default()
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum BwsControllerKind {
@@ -130,6 +148,13 @@ impl BwsController {
 
     pub fn kind(&self) -> BwsControllerKind {
         self.kind
+    }
+
+    /// The set speed for a servo drive in speed mode: `phi_d' + lambda_a e_a`, the motor speed
+    /// at which `s_a = e_a' + lambda_a e_a` is zero. The drive's speed loop then does with its
+    /// own current loop what `M_Z = k_a s_a + f_a` (eq. 8) does with torque.
+    pub fn set_speed(&self, out: &BwsControlOutput) -> f64 {
+        out.phi_d_dot + self.gains.lambda_a * out.e_a
     }
 
     /// One control period: computes `M_Z` from the measured state, then (PD plus

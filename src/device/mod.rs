@@ -33,6 +33,22 @@ pub enum Actuation {
         motor_torque_nm: f64,
         support_force_n: f64,
     },
+    /// A BWS unit whose servo drive runs in speed mode: the drive closes the torque loop.
+    BwsSpeed {
+        set_speed_rad_per_s: f64,
+        support_force_n: f64,
+    },
+}
+
+/// How a BWS unit takes its motor command.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BwsDrive {
+    /// Torque from the PC's law at the law's own rate (the seed's simulation).
+    #[default]
+    Torque,
+    /// A set speed to a servo drive in speed mode (the seed's hardware).
+    Speed,
 }
 
 /// Device failures, `Copy` so the real-time loop can carry them without allocating.
@@ -60,6 +76,10 @@ pub enum DeviceError {
 /// A device the engine can drive: simulated or hardware.
 pub trait Device: Send {
     fn kind(&self) -> DeviceKind;
+    /// What a BWS unit's motor takes (ignored for the limb).
+    fn bws_drive(&self) -> BwsDrive {
+        BwsDrive::Torque
+    }
     /// The latest reading.
     fn read(&mut self) -> Result<Reading, DeviceError>;
     /// Applies `actuation` for the next `dt` seconds (a simulator integrates over them).

@@ -3,11 +3,14 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::serial::{SerialConfig, SerialError, SerialLimb3Device};
+use super::serial::{
+    SerialBwsConfig, SerialBwsDevice, SerialConfig, SerialError, SerialLimb3Device,
+};
 use super::sim::bws::{BwsSim, BwsSimConfig};
 use super::sim::device::{SimBwsDevice, SimLimb3Device};
 use super::sim::disturbance::DisturbanceSpec;
 use super::sim::limb3::{Limb3Sim, Limb3SimConfig, SimError};
+use super::sim::servo::{SpeedServo, SpeedServoConfig};
 use super::{Actuation, Device, DeviceError, DeviceHealth, DeviceKind, Reading};
 use crate::control::trajectory::Limb3Trajectory;
 use crate::model::bws::BwsState;
@@ -24,10 +27,17 @@ pub enum DeviceProfile {
         #[serde(default)]
         therapist: Option<SimulatedTherapist>,
     },
-    /// The simulated BWS unit.
-    SimBws { sim: BwsSimConfig },
+    /// The simulated BWS unit: torque straight from the law (the seed's simulation), or with
+    /// `speed_servo` behind a servo drive in speed mode, as the hardware is.
+    SimBws {
+        sim: BwsSimConfig,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        speed_servo: Option<SpeedServoConfig>,
+    },
     /// The limb robot's board on a serial port.
     SerialLimb3 { serial: SerialConfig },
+    /// The BWS unit's servo interface on a serial port (its drive in speed mode).
+    SerialBws { serial: SerialBwsConfig },
 }
 
 /// The simulated therapist's hands: springs at the cuffs toward a gait, capped in force.
@@ -69,6 +79,9 @@ impl DeviceProfile {
         }
     }
 }
+
+/// How long a board may take to send its first frame after the port opens.
+const READY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
 
 #[derive(Debug, thiserror::Error)]
 pub enum ProfileError {
@@ -114,14 +127,31 @@ impl DeviceProfile {
                     [0.0; 3],
                 )?))
             }
-            Self::SimBws { sim } => {
-                Box::new(SimBwsDevice::new(BwsSim::new(*sim, BwsState::default())))
-            }
+            Self::SimBws {
+                sim,
+                speed_servo: None,
+            } => Box::new(SimBwsDevice::new(BwsSim::new(*sim, BwsState::default()))),
+            Self::SimBws {
+                sim,
+                speed_servo: Some(servo),
+            } => Box::new(SimBwsDevice::with_speed_servo(
+                BwsSim::new(*sim, BwsState::default()),
+                SpeedServo::new(*servo, sim.plant.inertia_kgm2),
+            )),
+            // The engine must not start on a board that has not spoken: its first tick would
+            // be a protective stop for silence.
             Self::SerialLimb3 { serial } => {
                 let mut device = SerialLimb3Device::open(serial.clone())?;
-                // The engine must not start on a board that has not spoken: its first tick
-                // would be a protective stop for silence.
-                if !device.wait_until_ready(std::time::Duration::from_secs(2)) {
+                if !device.wait_until_ready(READY_TIMEOUT) {
+                    return Err(ProfileError::NotResponding {
+                        path: serial.path.clone(),
+                    });
+                }
+                Box::new(device)
+            }
+            Self::SerialBws { serial } => {
+                let mut device = SerialBwsDevice::open(serial.clone())?;
+                if !device.wait_until_ready(READY_TIMEOUT) {
                     return Err(ProfileError::NotResponding {
                         path: serial.path.clone(),
                     });
@@ -135,6 +165,9 @@ impl DeviceProfile {
 impl Device for Box<dyn Device> {
     fn kind(&self) -> DeviceKind {
         (**self).kind()
+    }
+    fn bws_drive(&self) -> super::BwsDrive {
+        (**self).bws_drive()
     }
     fn read(&mut self) -> Result<Reading, DeviceError> {
         (**self).read()
@@ -168,6 +201,11 @@ mod tests {
             DeviceProfile::default_sim_limb3(),
             DeviceProfile::SimBws {
                 sim: BwsSimConfig::default(),
+                speed_servo: None,
+            },
+            DeviceProfile::SimBws {
+                sim: BwsSimConfig::default(),
+                speed_servo: Some(SpeedServoConfig::default()),
             },
         ];
         for p in &profiles {
@@ -183,6 +221,24 @@ mod tests {
         assert!((r.angle_rad[0] - 0.1).abs() < 1e-4);
         assert_eq!(profiles[1].open().unwrap().kind(), DeviceKind::Limb3);
         assert_eq!(profiles[2].open().unwrap().kind(), DeviceKind::Bws);
+        assert_eq!(
+            profiles[2].open().unwrap().bws_drive(),
+            super::super::BwsDrive::Torque
+        );
+        assert_eq!(
+            profiles[3].open().unwrap().bws_drive(),
+            super::super::BwsDrive::Speed
+        );
+        // An old profile without the servo field still reads.
+        let old: DeviceProfile = serde_json::from_str(r#"{"kind": "sim_bws", "sim": {}}"#).unwrap();
+        assert_eq!(old, profiles[2]);
+        let bws_board = DeviceProfile::SerialBws {
+            serial: SerialBwsConfig::new("/dev/no-such-bws-board"),
+        };
+        assert!(matches!(
+            bws_board.open(),
+            Err(ProfileError::Serial(SerialError::Open { .. }))
+        ));
         let missing = DeviceProfile::SerialLimb3 {
             serial: SerialConfig::new("/dev/no-such-board"),
         };

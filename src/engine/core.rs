@@ -18,7 +18,7 @@ use crate::control::trajectory::{
     JointSetpoint, Limb3Trajectory, PassivePattern, PassiveSetpoint, RecordedPattern,
 };
 use crate::control::velocity::FilteredDerivative;
-use crate::device::{Actuation, Device, Reading};
+use crate::device::{Actuation, BwsDrive, Device, Reading};
 use crate::model::bws::BwsParams;
 use crate::model::limb3::{Limb3, Limb3Params, LinkPoint};
 use crate::scenario::limb3::{ReferenceTorque, VELOCITY_CUTOFF_HZ};
@@ -55,6 +55,8 @@ pub struct EngineConfig {
     pub bws_fade_in_s: f64,
     pub jog_speed_max_rad_per_s: f64,
     pub bws_gains: BwsGains,
+    /// The same law's gains for a unit whose drive runs in speed mode (the hardware).
+    pub bws_speed_gains: BwsGains,
     pub bws_model: BwsParams,
     /// Support-force ramp rate.
     pub bws_force_rate_n_per_s: f64,
@@ -80,6 +82,7 @@ impl Default for EngineConfig {
             bws_fade_in_s: 2.0,
             jog_speed_max_rad_per_s: 0.5,
             bws_gains: BwsGains::default(),
+            bws_speed_gains: BwsGains::speed_mode(),
             bws_model: BwsParams::default(),
             bws_force_rate_n_per_s: 200.0,
         }
@@ -349,6 +352,10 @@ impl<D: Device> EngineCore<D> {
             kd: config.hold_kd,
         };
         let kind = device.kind();
+        let bws_gains = match device.bws_drive() {
+            BwsDrive::Torque => config.bws_gains,
+            BwsDrive::Speed => config.bws_speed_gains,
+        };
         let core = Self {
             device,
             config,
@@ -386,7 +393,7 @@ impl<D: Device> EngineCore<D> {
             last_heartbeat_tick: 0,
             bws: BwsController::new(
                 BwsControllerKind::PdCompensated,
-                config.bws_gains,
+                bws_gains,
                 config.bws_model,
             ),
             bws_options: BwsOptions::default(),
@@ -513,11 +520,8 @@ impl<D: Device> EngineCore<D> {
                 }
                 self.bws_options = o;
                 if self.bws.kind() != o.controller {
-                    self.bws = BwsController::new(
-                        o.controller,
-                        self.config.bws_gains,
-                        self.config.bws_model,
-                    );
+                    self.bws =
+                        BwsController::new(o.controller, self.bws_gains(), self.config.bws_model);
                     // Start from where the motor is, or the law would jump to phi_d = 0.
                     self.bws.reset(self.last_bws_phi);
                 }
@@ -623,7 +627,7 @@ impl<D: Device> EngineCore<D> {
                 if self.bws.kind() != self.bws_options.controller {
                     self.bws = BwsController::new(
                         self.bws_options.controller,
-                        self.config.bws_gains,
+                        self.bws_gains(),
                         self.config.bws_model,
                     );
                     self.bws.reset(self.last_bws_phi);
@@ -1018,10 +1022,19 @@ impl<D: Device> EngineCore<D> {
     /// The BWS unit's safe state: the motor holds the angle where the stop happened (the
     /// patient stays supported: PD on the motor angle with the Table 2 gains, plus the torque
     /// that holds the measured rope force); motor off only when the sensors cannot be trusted.
+    /// The BWS law's gains for the drive this unit has.
+    fn bws_gains(&self) -> BwsGains {
+        match self.device.bws_drive() {
+            BwsDrive::Torque => self.config.bws_gains,
+            BwsDrive::Speed => self.config.bws_speed_gains,
+        }
+    }
+
     fn bws_safe_state(
         &mut self,
         cause: StopCause,
         reading: &crate::device::BwsSensors,
+        drive: BwsDrive,
     ) -> Actuation {
         if matches!(
             cause,
@@ -1033,7 +1046,14 @@ impl<D: Device> EngineCore<D> {
             return Actuation::Off;
         }
         let hold = *self.bws_hold_phi.get_or_insert(reading.phi_rad);
-        let g = &self.config.bws_gains;
+        let g = self.bws_gains();
+        if drive == BwsDrive::Speed {
+            // The drive's speed loop carries the load; the set speed only pulls the motor back.
+            return Actuation::BwsSpeed {
+                set_speed_rad_per_s: g.lambda_a * (hold - reading.phi_rad),
+                support_force_n: self.bws_force_n,
+            };
+        }
         let c = self.config.bws_model.screw_ratio();
         let motor_torque_nm = g.k_a
             * (g.lambda_a * (hold - reading.phi_rad) - reading.phi_rad_per_s)
@@ -1062,7 +1082,12 @@ impl<D: Device> EngineCore<D> {
         if self.watchdog_expired() {
             self.pause_by_watchdog();
         }
-        let n = self.config.bws_substeps.max(1);
+        // A speed-mode drive runs its own fast loop; the law's sub-steps are for torque.
+        let drive = self.device.bws_drive();
+        let n = match drive {
+            BwsDrive::Torque => self.config.bws_substeps.max(1),
+            BwsDrive::Speed => 1,
+        };
         let h = self.dt / f64::from(n);
         let target_force = match self.mode {
             Mode::Bws | Mode::Paused { .. } => self.bws_options.support_force_n,
@@ -1096,7 +1121,12 @@ impl<D: Device> EngineCore<D> {
             let sp = envelope.apply(&raw);
             // No torque blend here: the same law runs in Idle and BWS, and it must see its
             // own output. Its inputs change smoothly instead (pattern fade-in, force ramp).
-            let out = self.bws.step(&reading.state(), &sp, self.bws_force_n, h);
+            let mut out = self.bws.step(&reading.state(), &sp, self.bws_force_n, h);
+            let set_speed = self.bws.set_speed(&out);
+            if drive == BwsDrive::Speed {
+                // No torque leaves the PC: the drive's current loop makes it.
+                (out.m_z, out.m_z_pd, out.m_z_comp) = (0.0, 0.0, 0.0);
+            }
             let m_z = out.m_z;
             if !matches!(self.mode, Mode::ProtectiveStop { .. }) {
                 if let Some(cause) = self.supervisor.check_bws(&reading, m_z) {
@@ -1104,10 +1134,16 @@ impl<D: Device> EngineCore<D> {
                 }
             }
             let actuation = match self.mode {
-                Mode::ProtectiveStop { cause, .. } => self.bws_safe_state(cause, &reading),
-                _ => Actuation::BwsTorque {
-                    motor_torque_nm: m_z,
-                    support_force_n: self.bws_force_n,
+                Mode::ProtectiveStop { cause, .. } => self.bws_safe_state(cause, &reading, drive),
+                _ => match drive {
+                    BwsDrive::Torque => Actuation::BwsTorque {
+                        motor_torque_nm: m_z,
+                        support_force_n: self.bws_force_n,
+                    },
+                    BwsDrive::Speed => Actuation::BwsSpeed {
+                        set_speed_rad_per_s: set_speed,
+                        support_force_n: self.bws_force_n,
+                    },
                 },
             };
             if self.device.write(&actuation, h).is_err() {

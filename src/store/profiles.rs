@@ -14,7 +14,7 @@ use crate::engine::mode::DeviceKind;
 #[serde(deny_unknown_fields)]
 pub struct DeviceProfileInput {
     pub name: String,
-    /// `{"kind": "sim_limb3" | "sim_bws" | "serial_limb3", ...}`.
+    /// `{"kind": "sim_limb3" | "sim_bws" | "serial_limb3" | "serial_bws", ...}`.
     #[schema(value_type = Object)]
     pub connection: DeviceProfile,
     /// Encoder zero offsets from the last calibration, rad.
@@ -36,6 +36,9 @@ pub struct DeviceGains {
     /// The BWS law's Table 2 gains: `{"lambda_a", "lambda_p", "k_a", "k_p"}`.
     #[schema(value_type = Object)]
     pub bws: crate::control::bws::BwsGains,
+    /// The same for a unit whose drive runs in speed mode (a serial BWS board).
+    #[schema(value_type = Object)]
+    pub bws_speed: crate::control::bws::BwsGains,
 }
 
 impl Default for DeviceGains {
@@ -45,6 +48,7 @@ impl Default for DeviceGains {
             hold_kp: e.hold_kp,
             hold_kd: e.hold_kd,
             bws: e.bws_gains,
+            bws_speed: e.bws_speed_gains,
         }
     }
 }
@@ -58,6 +62,7 @@ impl DeviceGains {
         config.hold_kp = self.hold_kp;
         config.hold_kd = self.hold_kd;
         config.bws_gains = self.bws;
+        config.bws_speed_gains = self.bws_speed;
         config
     }
 }
@@ -84,7 +89,7 @@ pub struct DeviceProfileRecord {
 pub fn profile_device(p: &DeviceProfile) -> DeviceKind {
     match p {
         DeviceProfile::SimLimb3 { .. } | DeviceProfile::SerialLimb3 { .. } => DeviceKind::Limb3,
-        DeviceProfile::SimBws { .. } => DeviceKind::Bws,
+        DeviceProfile::SimBws { .. } | DeviceProfile::SerialBws { .. } => DeviceKind::Bws,
     }
 }
 

@@ -2,7 +2,8 @@
 
 use super::bws::BwsSim;
 use super::limb3::Limb3Sim;
-use crate::device::{Actuation, Device, DeviceError, DeviceKind, Reading};
+use super::servo::SpeedServo;
+use crate::device::{Actuation, BwsDrive, Device, DeviceError, DeviceKind, Reading};
 
 /// The simulated limb robot as a device.
 pub struct SimLimb3Device {
@@ -54,16 +55,20 @@ impl Device for SimLimb3Device {
         let torque = match actuation {
             Actuation::Off => [0.0; 3],
             Actuation::Limb3Torque { torque_nm } => *torque_nm,
-            Actuation::BwsTorque { .. } => return Err(DeviceError::WrongActuation),
+            Actuation::BwsTorque { .. } | Actuation::BwsSpeed { .. } => {
+                return Err(DeviceError::WrongActuation)
+            }
         };
         self.sim.step(torque, dt);
         Ok(())
     }
 }
 
-/// The simulated BWS unit as a device.
+/// The simulated BWS unit as a device: torque straight to the plant, or (with `servo`) a
+/// speed-mode servo drive in between, as the hardware has.
 pub struct SimBwsDevice {
     sim: BwsSim,
+    servo: Option<SpeedServo>,
     support_force_n: f64,
 }
 
@@ -71,7 +76,16 @@ impl SimBwsDevice {
     pub fn new(sim: BwsSim) -> Self {
         Self {
             sim,
+            servo: None,
             support_force_n: 0.0,
+        }
+    }
+
+    /// The unit behind a speed-mode servo drive.
+    pub fn with_speed_servo(sim: BwsSim, servo: SpeedServo) -> Self {
+        Self {
+            servo: Some(servo),
+            ..Self::new(sim)
         }
     }
 
@@ -85,24 +99,52 @@ impl Device for SimBwsDevice {
         DeviceKind::Bws
     }
 
+    fn bws_drive(&self) -> BwsDrive {
+        if self.servo.is_some() {
+            BwsDrive::Speed
+        } else {
+            BwsDrive::Torque
+        }
+    }
+
     fn read(&mut self) -> Result<Reading, DeviceError> {
         Ok(Reading::Bws(self.sim.sense()))
     }
 
     fn write(&mut self, actuation: &Actuation, dt: f64) -> Result<(), DeviceError> {
-        let motor = match actuation {
+        match (actuation, self.servo.as_mut()) {
             // The patient's weight stays on the harness; only the motor goes slack.
-            Actuation::Off => 0.0,
-            Actuation::BwsTorque {
-                motor_torque_nm,
-                support_force_n,
-            } => {
-                self.support_force_n = *support_force_n;
-                *motor_torque_nm
+            (Actuation::Off, Some(servo)) => {
+                servo.drive(&mut self.sim, None, self.support_force_n, dt);
             }
-            Actuation::Limb3Torque { .. } => return Err(DeviceError::WrongActuation),
-        };
-        self.sim.step(motor, self.support_force_n, dt);
+            (Actuation::Off, None) => self.sim.step(0.0, self.support_force_n, dt),
+            (
+                Actuation::BwsTorque {
+                    motor_torque_nm,
+                    support_force_n,
+                },
+                None,
+            ) => {
+                self.support_force_n = *support_force_n;
+                self.sim.step(*motor_torque_nm, self.support_force_n, dt);
+            }
+            (
+                Actuation::BwsSpeed {
+                    set_speed_rad_per_s,
+                    support_force_n,
+                },
+                Some(servo),
+            ) => {
+                self.support_force_n = *support_force_n;
+                servo.drive(
+                    &mut self.sim,
+                    Some(*set_speed_rad_per_s),
+                    self.support_force_n,
+                    dt,
+                );
+            }
+            _ => return Err(DeviceError::WrongActuation),
+        }
         Ok(())
     }
 }

@@ -6,3 +6,4 @@ pub mod device;
 pub mod disturbance;
 pub mod integrator;
 pub mod limb3;
+pub mod servo;

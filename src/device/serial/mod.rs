@@ -1,10 +1,14 @@
-//! The limb robot's controller board over a serial line, behind the [`Device`] trait.
+//! The robot's controller boards over a serial line, behind the [`Device`] trait: the limb's
+//! (`limb3`) and the BWS unit's servo interface (`bws`), sharing one link.
 //!
 //! A dedicated I/O thread (`rehab-serial`) owns the port: it decodes what arrives and writes
 //! what the engine queued, and hands both over through lock-free queues, so the engine's tick
 //! never blocks on the port. Link faults (silence, a corrupt, lost or out-of-order frame, a
-//! board restart, a closed port) are found in `read`, latched, and reported as
+//! board restart, a closed port) are found when the engine reads, latched, and reported as
 //! [`DeviceError`]s; only [`Device::reset`] (the therapist's explicit reset) clears them.
+
+mod bws;
+mod limb3;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -13,102 +17,50 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use super::protocol::{encode, Decoder, Frame, Limb3SensorFrame, Message, MAX_FRAME};
-use super::{Actuation, Device, DeviceError, DeviceHealth, DeviceKind, Limb3Sensors, Reading};
+use super::protocol::{
+    encode, BwsSensorFrame, Decoder, Frame, Limb3SensorFrame, Message, MAX_FRAME,
+};
+use super::{DeviceError, DeviceHealth};
+
+pub use bws::{BwsCalibration, SerialBwsDevice};
+pub use limb3::{Limb3Calibration, SerialLimb3Device};
 
 /// Status bit the board sets after a restart (docs/protocol.md).
 pub const STATUS_RESTARTED: u16 = 1 << 6;
 /// Status bits that are faults (watchdog, temperature, current, encoder, ADC, restart).
 pub const STATUS_FAULTS: u16 = 0b0111_1110;
 
-/// Turns the board's integers into SI units: part of the device profile.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct Limb3Calibration {
-    /// Output encoder counts per joint revolution (Table 2).
-    pub counts_per_rev: [f64; 3],
-    /// Newtons per ADC count, per cell and axis.
-    pub load_cell_n_per_count: [[f64; 2]; 3],
-    /// ADC reading at zero force, per cell and axis.
-    pub load_cell_zero_counts: [[i32; 2]; 3],
-}
-
-impl Default for Limb3Calibration {
-    fn default() -> Self {
-        // A 24-bit ADC spanning each cell's full scale (10 / 5 / 5 kg) over +-2^23 counts.
-        let span = |kg: f64| kg * crate::model::STANDARD_GRAVITY / 8_388_608.0;
-        Self {
-            counts_per_rev: [160_000.0, 920_200.0, 920_200.0],
-            load_cell_n_per_count: [[span(10.0); 2], [span(5.0); 2], [span(5.0); 2]],
-            load_cell_zero_counts: [[0; 2]; 3],
-        }
-    }
-}
-
-impl Limb3Calibration {
-    pub fn to_sensors(&self, f: &Limb3SensorFrame, time_s: f64) -> Limb3Sensors {
-        let mut s = Limb3Sensors {
-            time_s,
-            ..Default::default()
-        };
-        for j in 0..3 {
-            s.angle_rad[j] =
-                f64::from(f.encoder_counts[j]) * std::f64::consts::TAU / self.counts_per_rev[j];
-            for axis in 0..2 {
-                let raw = f.load_cell_raw[2 * j + axis] - self.load_cell_zero_counts[j][axis];
-                s.cuff_force_n[j][axis] = f64::from(raw) * self.load_cell_n_per_count[j][axis];
-            }
-        }
-        s
-    }
-
-    /// The inverse, for the board emulator.
-    pub fn to_counts(
-        &self,
-        angle_rad: &[f64; 3],
-        cuff_force_n: &[[f64; 2]; 3],
-    ) -> ([i32; 3], [i32; 6]) {
-        let mut counts = [0; 3];
-        let mut raw = [0; 6];
-        for j in 0..3 {
-            counts[j] =
-                (angle_rad[j] / std::f64::consts::TAU * self.counts_per_rev[j]).round() as i32;
-            for axis in 0..2 {
-                let c =
-                    (cuff_force_n[j][axis] / self.load_cell_n_per_count[j][axis]).round() as i32;
-                raw[2 * j + axis] =
-                    c.clamp(-8_388_608, 8_388_607) + self.load_cell_zero_counts[j][axis];
-            }
-        }
-        (counts, raw)
-    }
-}
-
-/// How to reach the board. Omitted fields take the defaults of [`SerialConfig::new`].
+/// How to reach a board, and how its integers become SI units (`calibration`). Omitted
+/// fields take the defaults of [`LinkConfig::new`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
-pub struct SerialConfig {
+pub struct LinkConfig<C> {
     pub path: String,
     pub baud: u32,
-    pub calibration: Limb3Calibration,
+    pub calibration: C,
     /// Engine ticks without a new frame before the link counts as silent.
     pub silent_after_ticks: u32,
     /// The board releases its drives when no command arrives for this long.
     pub board_watchdog_ms: u16,
 }
 
-impl Default for SerialConfig {
+/// The limb board's link.
+pub type SerialConfig = LinkConfig<Limb3Calibration>;
+/// The BWS unit's link.
+pub type SerialBwsConfig = LinkConfig<BwsCalibration>;
+
+impl<C: Default> Default for LinkConfig<C> {
     fn default() -> Self {
         Self::new("")
     }
 }
 
-impl SerialConfig {
+impl<C: Default> LinkConfig<C> {
     pub fn new(path: impl Into<String>) -> Self {
         Self {
             path: path.into(),
             baud: 921_600,
-            calibration: Limb3Calibration::default(),
+            calibration: C::default(),
             // The board's clock and ours drift against each other: on the emulated link
             // (pty, free-running 1 kHz board) 5000 ticks saw 128 ticks with no new frame,
             // 6 runs of two, none of three. Three is the first count that is a fault.
@@ -129,6 +81,43 @@ pub enum SerialError {
     Thread(#[from] std::io::Error),
 }
 
+/// A board's sensor frame, whichever board it is.
+pub trait SensorMessage: Copy + Send + 'static {
+    fn from_message(message: Message) -> Option<Self>;
+    fn board_time_us(&self) -> u32;
+    fn status_flags(&self) -> u16;
+}
+
+impl SensorMessage for Limb3SensorFrame {
+    fn from_message(message: Message) -> Option<Self> {
+        match message {
+            Message::Limb3Sensors(f) => Some(f),
+            _ => None,
+        }
+    }
+    fn board_time_us(&self) -> u32 {
+        self.board_time_us
+    }
+    fn status_flags(&self) -> u16 {
+        self.status_flags
+    }
+}
+
+impl SensorMessage for BwsSensorFrame {
+    fn from_message(message: Message) -> Option<Self> {
+        match message {
+            Message::BwsSensors(f) => Some(f),
+            _ => None,
+        }
+    }
+    fn board_time_us(&self) -> u32 {
+        self.board_time_us
+    }
+    fn status_flags(&self) -> u16 {
+        self.status_flags
+    }
+}
+
 /// What the I/O thread reports.
 #[derive(Clone, Copy, Debug)]
 enum RxEvent {
@@ -139,13 +128,15 @@ enum RxEvent {
 
 type Outgoing = ([u8; MAX_FRAME], usize);
 
-pub struct SerialLimb3Device {
-    config: SerialConfig,
+/// One board's link: the I/O thread, the sequence bookkeeping and the latched fault.
+pub struct BoardLink<S> {
+    silent_after_ticks: u32,
+    board_watchdog_ms: u16,
     rx: rtrb::Consumer<RxEvent>,
     tx: rtrb::Producer<Outgoing>,
     running: Arc<AtomicBool>,
     io: Option<JoinHandle<()>>,
-    latest: Option<Limb3SensorFrame>,
+    latest: Option<S>,
     expected_sequence: Option<u16>,
     ticks_without_frame: u32,
     fault: Option<DeviceError>,
@@ -159,21 +150,21 @@ pub struct SerialLimb3Device {
     pub commands_dropped: u64,
 }
 
-impl SerialLimb3Device {
-    pub fn open(config: SerialConfig) -> Result<Self, SerialError> {
-        let port = serialport::new(&config.path, config.baud)
-            .timeout(Duration::from_millis(1))
-            .open()
-            .map_err(|source| SerialError::Open {
-                path: config.path.clone(),
-                source,
-            })?;
-        Self::with_port(config, port)
-    }
+/// Opens the port a profile names.
+fn open_port(path: &str, baud: u32) -> Result<Box<dyn serialport::SerialPort>, SerialError> {
+    serialport::new(path, baud)
+        .timeout(Duration::from_millis(1))
+        .open()
+        .map_err(|source| SerialError::Open {
+            path: path.to_owned(),
+            source,
+        })
+}
 
-    /// Drives an already open port (the emulator's pseudo-terminal in tests).
-    pub fn with_port(
-        config: SerialConfig,
+impl<S: SensorMessage> BoardLink<S> {
+    /// Starts the I/O thread on an open port and configures the board.
+    pub fn with_port<C>(
+        config: &LinkConfig<C>,
         mut port: Box<dyn serialport::SerialPort>,
     ) -> Result<Self, SerialError> {
         let (mut rx_in, rx) = rtrb::RingBuffer::new(256);
@@ -215,8 +206,9 @@ impl SerialLimb3Device {
                     }
                 }
             })?;
-        let mut device = Self {
-            config,
+        let mut link = Self {
+            silent_after_ticks: config.silent_after_ticks,
+            board_watchdog_ms: config.board_watchdog_ms,
             rx,
             tx,
             running,
@@ -231,12 +223,16 @@ impl SerialLimb3Device {
             board_time: (0, 0),
             commands_dropped: 0,
         };
-        let watchdog_ms = device.config.board_watchdog_ms;
-        device.send(&Message::Config {
+        link.configure();
+        Ok(link)
+    }
+
+    fn configure(&mut self) {
+        let watchdog_ms = self.board_watchdog_ms;
+        self.send(&Message::Config {
             sample_period_us: 1000,
             watchdog_ms,
         });
-        Ok(device)
     }
 
     /// Waits until the board has sent its first frame (before the engine starts ticking).
@@ -257,7 +253,8 @@ impl SerialLimb3Device {
         false
     }
 
-    fn send(&mut self, message: &Message) {
+    /// Queues a frame for the I/O thread; never blocks.
+    pub fn send(&mut self, message: &Message) {
         let mut frame = [0u8; MAX_FRAME];
         let len = encode(self.sequence_out, message, &mut frame);
         self.sequence_out = self.sequence_out.wrapping_add(1);
@@ -271,7 +268,7 @@ impl SerialLimb3Device {
     }
 
     fn accept(&mut self, frame: Frame) {
-        let Message::Limb3Sensors(sensors) = frame.message else {
+        let Some(sensors) = S::from_message(frame.message) else {
             return;
         };
         if let Some(expected) = self.expected_sequence {
@@ -281,7 +278,7 @@ impl SerialLimb3Device {
                 // that is loss unless the missing frame turns up by the next read. A flag
                 // without a break only means the board has not yet seen our configuration.
                 let behind = expected.wrapping_sub(frame.sequence) < 0x8000;
-                if frame.sequence == 0 || sensors.status_flags & STATUS_RESTARTED != 0 {
+                if frame.sequence == 0 || sensors.status_flags() & STATUS_RESTARTED != 0 {
                     self.latch(DeviceError::DeviceRestarted);
                 } else if behind {
                     let (gap_from, gap_to) =
@@ -299,27 +296,23 @@ impl SerialLimb3Device {
         }
         self.expected_sequence = Some(frame.sequence.wrapping_add(1));
         let (last, total) = self.board_time;
-        let advanced = total + u64::from(sensors.board_time_us.wrapping_sub(last));
+        let advanced = total + u64::from(sensors.board_time_us().wrapping_sub(last));
         self.board_time = (
-            sensors.board_time_us,
+            sensors.board_time_us(),
             if self.latest.is_some() {
                 advanced
             } else {
-                u64::from(sensors.board_time_us)
+                u64::from(sensors.board_time_us())
             },
         );
-        self.board_flags = sensors.status_flags;
+        self.board_flags = sensors.status_flags();
         self.latest = Some(sensors);
         self.ticks_without_frame = 0;
     }
-}
 
-impl Device for SerialLimb3Device {
-    fn kind(&self) -> DeviceKind {
-        DeviceKind::Limb3
-    }
-
-    fn read(&mut self) -> Result<Reading, DeviceError> {
+    /// Once per engine read: takes what arrived and judges the link. Returns the latest
+    /// frame with its board time in seconds, or the latched fault.
+    pub fn poll(&mut self) -> Result<(S, f64), DeviceError> {
         self.ticks_without_frame += 1;
         while let Ok(event) = self.rx.pop() {
             match event {
@@ -336,7 +329,7 @@ impl Device for SerialLimb3Device {
                 self.gap = Some((expected, got, reads + 1));
             }
         }
-        if self.ticks_without_frame > self.config.silent_after_ticks {
+        if self.ticks_without_frame > self.silent_after_ticks {
             self.latch(DeviceError::Silent {
                 ticks: self.ticks_without_frame,
             });
@@ -344,12 +337,8 @@ impl Device for SerialLimb3Device {
         if let Some(e) = self.fault {
             return Err(e);
         }
-        match &self.latest {
-            Some(f) => Ok(Reading::Limb3(
-                self.config
-                    .calibration
-                    .to_sensors(f, self.board_time.1 as f64 * 1e-6),
-            )),
+        match self.latest {
+            Some(f) => Ok((f, self.board_time.1 as f64 * 1e-6)),
             // Nothing yet: the board has not spoken since we opened the port.
             None => Err(DeviceError::Silent {
                 ticks: self.ticks_without_frame,
@@ -357,27 +346,7 @@ impl Device for SerialLimb3Device {
         }
     }
 
-    fn write(&mut self, actuation: &Actuation, _dt: f64) -> Result<(), DeviceError> {
-        let message = match actuation {
-            Actuation::Off => Message::Limb3Torque {
-                torque_mnm: [0; 3],
-                enable: false,
-            },
-            Actuation::Limb3Torque { torque_nm } => Message::Limb3Torque {
-                torque_mnm: torque_nm.map(|t| {
-                    (t * 1000.0)
-                        .round()
-                        .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
-                }),
-                enable: true,
-            },
-            Actuation::BwsTorque { .. } => return Err(DeviceError::WrongActuation),
-        };
-        self.send(&message);
-        Ok(())
-    }
-
-    fn health(&self) -> DeviceHealth {
+    pub fn health(&self) -> DeviceHealth {
         // A restart is a link event, judged in `accept` (a fresh board reports it until it
         // has been configured).
         DeviceHealth {
@@ -385,26 +354,27 @@ impl Device for SerialLimb3Device {
         }
     }
 
-    fn reset(&mut self) {
-        // Forget the old link state; a board that restarted is re-configured.
+    /// Forgets the old link state; a board that restarted is re-configured.
+    pub fn reset(&mut self) {
         self.fault = None;
         self.gap = None;
         self.expected_sequence = None;
         self.ticks_without_frame = 0;
         self.board_flags = 0;
-        let watchdog_ms = self.config.board_watchdog_ms;
-        self.send(&Message::Config {
-            sample_period_us: 1000,
-            watchdog_ms,
-        });
+        self.configure();
     }
 }
 
-impl Drop for SerialLimb3Device {
+impl<S> Drop for BoardLink<S> {
     fn drop(&mut self) {
         self.running.store(false, Ordering::Release);
         if let Some(t) = self.io.take() {
             let _ = t.join();
         }
     }
+}
+
+/// A raw reading less its zero, without overflow whatever a faulty board sends.
+fn counts_from_zero(raw: i32, zero: i32) -> f64 {
+    (i64::from(raw) - i64::from(zero)) as f64
 }

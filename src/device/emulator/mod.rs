@@ -1,6 +1,13 @@
 //! A board emulator: speaks the board protocol on a serial port (a pseudo-terminal in tests)
-//! and runs the simulated limb behind it, so the whole hardware path is tested without
-//! hardware. Faults are injected on command.
+//! and runs a simulated plant behind it (the limb's board in `limb3`, the BWS unit's servo
+//! interface in `bws`), so the whole hardware path is tested without hardware. Faults are
+//! injected on command.
+
+mod bws;
+mod limb3;
+
+pub use bws::BwsBoard;
+pub use limb3::Limb3Board;
 
 use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -10,10 +17,24 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use super::protocol::{encode, Decoder, Limb3SensorFrame, Message, MAX_FRAME};
-use super::serial::{Limb3Calibration, STATUS_RESTARTED};
-use super::sim::limb3::Limb3Sim;
+use super::protocol::{encode, Decoder, Message, MAX_FRAME};
+use super::serial::STATUS_RESTARTED;
 use crate::engine::clock::{Clock, RealClock};
+
+/// What runs behind the emulated board.
+pub trait BoardPlant: Send + 'static {
+    /// Takes a command frame; `Some(enable)` if it was this board's drive command (which
+    /// feeds the board's watchdog).
+    fn command(&mut self, message: &Message) -> Option<bool>;
+    /// Forgets the last command (the board restarted).
+    fn clear_command(&mut self);
+    /// Advances the plant by `dt`, with the drives applying the last command or released.
+    fn advance(&mut self, drives_on: bool, dt: f64);
+    /// The board's sample clock, which is the plant's.
+    fn time_s(&self) -> f64;
+    /// The sensor frame for now.
+    fn sensors(&mut self, status_flags: u16) -> Message;
+}
 
 /// Faults the emulated board can be told to commit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -36,14 +57,14 @@ pub enum BoardFault {
 const STATUS_DRIVES_ON: u16 = 1;
 const STATUS_WATCHDOG: u16 = 1 << 1;
 
-pub struct EmulatorHandle {
+pub struct EmulatorHandle<P> {
     faults: rtrb::Producer<BoardFault>,
     running: Arc<AtomicBool>,
     frames_sent: Arc<AtomicU64>,
-    thread: Option<JoinHandle<Limb3Sim>>,
+    thread: Option<JoinHandle<P>>,
 }
 
-impl EmulatorHandle {
+impl<P> EmulatorHandle<P> {
     /// Queues a fault; it takes effect on the board's next sample.
     pub fn inject(&mut self, fault: BoardFault) -> bool {
         self.faults.push(fault).is_ok()
@@ -54,13 +75,13 @@ impl EmulatorHandle {
     }
 
     /// Stops the board and returns its plant.
-    pub fn stop(mut self) -> Option<Limb3Sim> {
+    pub fn stop(mut self) -> Option<P> {
         self.running.store(false, Ordering::Release);
         self.thread.take().and_then(|t| t.join().ok())
     }
 }
 
-impl Drop for EmulatorHandle {
+impl<P> Drop for EmulatorHandle<P> {
     fn drop(&mut self) {
         self.running.store(false, Ordering::Release);
         if let Some(t) = self.thread.take() {
@@ -70,12 +91,11 @@ impl Drop for EmulatorHandle {
 }
 
 /// Runs the board on `port` at `period` (1 ms by default) until stopped.
-pub fn spawn(
+pub fn spawn<P: BoardPlant>(
     mut port: Box<dyn serialport::SerialPort>,
-    mut sim: Limb3Sim,
-    calibration: Limb3Calibration,
+    mut plant: P,
     period: Duration,
-) -> std::io::Result<EmulatorHandle> {
+) -> std::io::Result<EmulatorHandle<P>> {
     let (faults, mut fault_rx) = rtrb::RingBuffer::new(16);
     let running = Arc::new(AtomicBool::new(true));
     let frames_sent = Arc::new(AtomicU64::new(0));
@@ -91,7 +111,6 @@ pub fn spawn(
             let dt = period.as_secs_f64();
             let mut decoder = Decoder::new();
             let mut rx = [0u8; 512];
-            let mut torque = [0.0; 3];
             let mut enabled = false;
             let mut watchdog = Duration::from_millis(50);
             let mut last_command = Instant::now();
@@ -107,17 +126,18 @@ pub fn spawn(
                 // Commands in.
                 if let Ok(n) = port.read(&mut rx) {
                     decoder.feed(&rx[..n], |f| match f.map(|f| f.message) {
-                        Ok(Message::Limb3Torque { torque_mnm, enable }) => {
-                            torque = torque_mnm.map(|t| f64::from(t) / 1000.0);
-                            enabled = enable;
-                            last_command = Instant::now();
-                        }
                         Ok(Message::Config { watchdog_ms, .. }) => {
                             watchdog = Duration::from_millis(u64::from(watchdog_ms));
                             flags &= !STATUS_RESTARTED;
                             last_command = Instant::now();
                         }
-                        _ => {}
+                        Ok(message) => {
+                            if let Some(enable) = plant.command(&message) {
+                                enabled = enable;
+                                last_command = Instant::now();
+                            }
+                        }
+                        Err(_) => {}
                     });
                 }
                 while let Ok(fault) = fault_rx.pop() {
@@ -126,11 +146,11 @@ pub fn spawn(
                         BoardFault::CorruptNext => corrupt_next = true,
                         BoardFault::SwapNextTwo => swap_pending = true,
                         BoardFault::GoSilent => silent = true,
-                        BoardFault::Disconnect => return sim,
+                        BoardFault::Disconnect => return plant,
                         BoardFault::Restart => {
                             sequence = 0;
                             flags |= STATUS_RESTARTED;
-                            torque = [0.0; 3];
+                            plant.clear_command();
                             enabled = false;
                         }
                     }
@@ -144,28 +164,11 @@ pub fn spawn(
                     } else {
                         0
                     };
-                let applied = if enabled && !expired {
-                    torque
-                } else {
-                    [0.0; 3]
-                };
-                sim.step(applied, dt);
+                plant.advance(enabled && !expired, dt);
                 // Sensors out.
-                let s = sim.sense();
-                let (encoder_counts, load_cell_raw) =
-                    calibration.to_counts(&s.angle_rad, &s.cuff_force_n);
-                let frame = Limb3SensorFrame {
-                    // The board stamps frames with its sample clock, which is the plant's.
-                    board_time_us: (sim.time_s() * 1e6).round() as u64 as u32,
-                    encoder_counts,
-                    load_cell_raw,
-                    // A 1 A per N m drive constant, for the current channel.
-                    motor_current_ma: applied
-                        .map(|t| (t * 1000.0).round().clamp(-32768.0, 32767.0) as i16),
-                    status_flags: flags,
-                };
+                let message = plant.sensors(flags);
                 let mut bytes = [0u8; MAX_FRAME];
-                let len = encode(sequence, &Message::Limb3Sensors(frame), &mut bytes);
+                let len = encode(sequence, &message, &mut bytes);
                 sequence = sequence.wrapping_add(1);
                 if silent {
                     continue;
@@ -190,11 +193,11 @@ pub fn spawn(
                     continue;
                 }
                 if port.write_all(&bytes[..len]).is_err() {
-                    return sim;
+                    return plant;
                 }
                 sent.fetch_add(1, Ordering::AcqRel);
             }
-            sim
+            plant
         })?;
     Ok(EmulatorHandle {
         faults,
