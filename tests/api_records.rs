@@ -240,6 +240,57 @@ async fn patients_programmes_trajectories_and_profiles() {
     assert_eq!(body["device"], "limb3");
     // Device gains default to the engine's and are validated like a programme's.
     assert_eq!(body["gains"]["hold_kp"][0], 150.0);
+    // The BWS unit's board: its speed-mode gains are its own, not Table 2's.
+    let (status, body) = admin
+        .post(
+            "/api/device-profiles",
+            json!({"name": "BWS board", "connection": {"kind": "serial_bws",
+                   "serial": {"path": "/dev/ttyUSB0", "calibration": {"lvdt_m_per_count": 2e-6}}}}),
+        )
+        .await;
+    assert_eq!(status, 201, "{body}");
+    assert_eq!(body["device"], "bws");
+    assert_eq!(body["gains"]["bws"]["lambda_p"], 6200.0);
+    assert_eq!(body["gains"]["bws_speed"]["lambda_p"], 30.0);
+    let calibration = &body["connection"]["serial"]["calibration"];
+    assert_eq!(calibration["lvdt_m_per_count"], 2e-6);
+    assert_eq!(calibration["motor_counts_per_rev"], 131072.0);
+    let (status, body) = admin
+        .post(
+            "/api/device-profiles",
+            json!({"name": "BWS board", "connection": {"kind": "serial_bws",
+                   "serial": {"path": " "}}}),
+        )
+        .await;
+    assert_eq!(
+        (status, error_of(&body).0.as_str()),
+        (422, "connection.serial.path"),
+        "{body}"
+    );
+    let (status, body) = admin
+        .post(
+            "/api/device-profiles",
+            json!({"name": "BWS board", "connection": {"kind": "serial_bws",
+                   "serial": {"path": "/dev/ttyUSB0", "calibration": {"motor_counts_per_rev": 0}}}}),
+        )
+        .await;
+    assert_eq!(
+        (status, error_of(&body).0.as_str()),
+        (422, "connection.serial.calibration.motor_counts_per_rev"),
+        "{body}"
+    );
+    let (status, body) = admin
+        .post(
+            "/api/device-profiles",
+            json!({"name": "bad speed gains", "connection": {"kind": "sim_bws", "sim": {}},
+                   "gains": {"bws_speed": {"lambda_a": -30.0}}}),
+        )
+        .await;
+    assert_eq!(
+        (status, error_of(&body).0.as_str()),
+        (422, "gains.bws_speed.lambda_a"),
+        "{body}"
+    );
     let (status, body) = admin
         .post(
             "/api/device-profiles",

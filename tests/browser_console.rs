@@ -475,6 +475,37 @@ async fn body_weight_support_from_the_console() {
         "peak support {peak} N"
     );
 
+    // The same unit behind a speed-mode drive, as the hardware is: the panel says so and
+    // plots the drum's set and actual speed where the torque was.
+    b.find("#profile-choice")
+        .await
+        .select_by_value("3")
+        .await
+        .unwrap();
+    b.wait_text("#bws-drive", SECONDS_5, |t| t.contains("speed mode"))
+        .await;
+    b.wait_text(".plots", SECONDS_5, |t| {
+        t.contains("Drum speed") && !t.contains("Motor torque")
+    })
+    .await;
+    b.fill("#bws-form input[name='support.value']", "30").await;
+    b.click("#start-bws").await;
+    b.wait_mode("bws", SECONDS_5).await;
+    b.wait_for(
+        "the speed-mode unit's support force to settle near 30 % body weight",
+        SECONDS_30,
+        || async {
+            let f = number(&b.text("#readout-support-force").await);
+            ((f - expected).abs() < 0.03 * expected).then_some(f)
+        },
+    )
+    .await;
+    b.scroll_to(".plots > :nth-child(2)").await;
+    b.screenshot("device-bws-speed-mode").await;
+    b.scroll_to("main").await;
+    b.click("#stop-activity").await;
+    b.wait_mode("idle", SECONDS_5).await;
+
     // A reviewer: the live view, no commands, the stop button disabled.
     b.click("#who button").await;
     submit_login(&b, "rita", "rita-password").await;

@@ -127,6 +127,7 @@ fn limb_and_bws_steps_do_not_allocate() {
 #[test]
 fn engine_ticks_do_not_allocate_in_any_mode() {
     use rehab_console::device::sim::device::{SimBwsDevice, SimLimb3Device};
+    use rehab_console::device::Device;
     use rehab_console::engine::core::{BwsOptions, EngineCommand, EngineConfig, EngineCore};
     use rehab_console::engine::mode::{JointMask, Request};
     use rehab_console::engine::timing::TickTiming;
@@ -195,25 +196,39 @@ fn engine_ticks_do_not_allocate_in_any_mode() {
     }
     assert_eq!(count, 0, "{count} allocations in the limb engine's ticks");
 
-    let bws = BwsSim::new(BwsSimConfig::default(), BwsState::default());
-    let (mut core, mut q) = EngineCore::new(SimBwsDevice::new(bws), EngineConfig::default());
-    q.commands
-        .push(EngineCommand::SetBwsOptions(BwsOptions {
-            support_force_n: 200.0,
-            pattern: PassivePattern::HealthyGait,
-            ..Default::default()
-        }))
-        .unwrap();
-    let count = allocations_during(|| {
+    // The unit as the seed simulates it (torque law at 20 kHz) and behind a speed-mode drive.
+    let bws = || BwsSim::new(BwsSimConfig::default(), BwsState::default());
+    let servo = rehab_console::device::sim::servo::SpeedServo::new(
+        Default::default(),
+        BwsSimConfig::default().plant.inertia_kgm2,
+    );
+    for device in [
+        SimBwsDevice::new(bws()),
+        SimBwsDevice::with_speed_servo(bws(), servo),
+    ] {
+        let drive = device.bws_drive();
+        let (mut core, mut q) = EngineCore::new(device, EngineConfig::default());
         q.commands
-            .push(EngineCommand::Request(Request::StartBws))
+            .push(EngineCommand::SetBwsOptions(BwsOptions {
+                support_force_n: 200.0,
+                pattern: PassivePattern::HealthyGait,
+                ..Default::default()
+            }))
             .unwrap();
-        for _ in 0..3000 {
-            let _ = q.commands.push(EngineCommand::Heartbeat);
-            core.tick();
-            while q.samples.pop().is_ok() {}
-            while q.events.pop().is_ok() {}
-        }
-    });
-    assert_eq!(count, 0, "{count} allocations in the BWS engine's ticks");
+        let count = allocations_during(|| {
+            q.commands
+                .push(EngineCommand::Request(Request::StartBws))
+                .unwrap();
+            for _ in 0..3000 {
+                let _ = q.commands.push(EngineCommand::Heartbeat);
+                core.tick();
+                while q.samples.pop().is_ok() {}
+                while q.events.pop().is_ok() {}
+            }
+        });
+        assert_eq!(
+            count, 0,
+            "{count} allocations in the BWS engine's ticks ({drive:?} drive)"
+        );
+    }
 }

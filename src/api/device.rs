@@ -150,6 +150,9 @@ pub async fn socket_command(state: &AppState, auth: &Auth, command: &str) -> Api
 #[derive(Serialize, ToSchema)]
 pub struct DeviceStatus {
     pub device: DeviceKind,
+    /// BWS unit: `"torque"` (the law's torque, simulated) or `"speed"` (a servo drive in speed
+    /// mode, which makes the torque itself: the torque channels stay zero).
+    pub bws_drive: crate::device::BwsDrive,
     pub profile_id: Option<i64>,
     pub profile_name: String,
     /// `{"mode": "idle" | "calibrate" | "training" | "run" | "bws" | "paused" |
@@ -172,6 +175,7 @@ async fn status_of(state: &AppState) -> ApiResult<DeviceStatus> {
     let session_id = state.store.open_session_id().await?;
     Ok(DeviceStatus {
         device: host.device(),
+        bws_drive: host.bws_drive(),
         profile_id: control.profile_id,
         profile_name: control.profile_name,
         mode: host.mode(),

@@ -13,24 +13,97 @@ use crate::store::profiles::{DeviceProfileInput, DeviceProfileRecord};
 use crate::store::users::Role;
 use crate::store::{Page, PageQuery};
 
+const CAL: &str = "connection.serial.calibration";
+
+fn check_link<C>(serial: &crate::device::serial::LinkConfig<C>) -> ApiResult<()> {
+    if serial.path.trim().is_empty() {
+        return Err(ApiError::invalid(
+            "connection.serial.path",
+            "name the serial port",
+        ));
+    }
+    if serial.baud == 0 {
+        return Err(ApiError::invalid(
+            "connection.serial.baud",
+            "must be positive",
+        ));
+    }
+    if serial.silent_after_ticks == 0 {
+        return Err(ApiError::invalid(
+            "connection.serial.silent_after_ticks",
+            "must be at least 1 (a board sends a frame a tick)",
+        ));
+    }
+    Ok(())
+}
+
+fn positive(field: &str, value: f64) -> ApiResult<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ApiError::invalid(field, "must be a positive number"))
+    }
+}
+
+/// A scale factor: finite and not zero (a negative one flips a sensor mounted the other way).
+fn nonzero(field: &str, value: f64) -> ApiResult<()> {
+    if value.is_finite() && value != 0.0 {
+        Ok(())
+    } else {
+        Err(ApiError::invalid(
+            field,
+            "must be a finite number other than zero",
+        ))
+    }
+}
+
 fn check(p: &DeviceProfileInput) -> ApiResult<DeviceProfileInput> {
     let mut p = p.clone();
     p.name = validate::name("name", &p.name)?.to_owned();
     validate::all_finite("zero_offsets_rad", &p.zero_offsets_rad)?;
     let gains = serde_json::to_value(p.gains).map_err(|e| ApiError::internal(e.to_string()))?;
     super::programmes::check_gains("gains", &gains)?;
-    let port = match &p.connection {
-        DeviceProfile::SerialLimb3 { serial } => Some(&serial.path),
-        DeviceProfile::SerialBws { serial } => Some(&serial.path),
-        DeviceProfile::SimLimb3 { .. } | DeviceProfile::SimBws { .. } => None,
-    };
-    if let Some(path) = port {
-        if path.trim().is_empty() {
-            return Err(ApiError::invalid(
-                "connection.serial.path",
-                "name the serial port",
-            ));
+    match &p.connection {
+        DeviceProfile::SerialLimb3 { serial } => {
+            check_link(serial)?;
+            let c = &serial.calibration;
+            for (j, counts) in c.counts_per_rev.iter().enumerate() {
+                positive(&format!("{CAL}.counts_per_rev[{j}]"), *counts)?;
+            }
+            for (j, cell) in c.load_cell_n_per_count.iter().enumerate() {
+                for (axis, gain) in cell.iter().enumerate() {
+                    nonzero(&format!("{CAL}.load_cell_n_per_count[{j}][{axis}]"), *gain)?;
+                }
+            }
         }
+        DeviceProfile::SerialBws { serial } => {
+            check_link(serial)?;
+            let c = &serial.calibration;
+            positive(
+                &format!("{CAL}.motor_counts_per_rev"),
+                c.motor_counts_per_rev,
+            )?;
+            nonzero(&format!("{CAL}.lvdt_m_per_count"), c.lvdt_m_per_count)?;
+            nonzero(
+                &format!("{CAL}.load_cell_n_per_count"),
+                c.load_cell_n_per_count,
+            )?;
+            // The chair speed is differentiated from 1 kHz samples: a corner above Nyquist
+            // would pass its quantisation straight into the set speed.
+            validate::within(
+                &format!("{CAL}.chair_speed_cutoff_hz"),
+                c.chair_speed_cutoff_hz,
+                1.0,
+                500.0,
+            )?;
+            validate::within(
+                &format!("{CAL}.max_speed_rad_per_s"),
+                c.max_speed_rad_per_s,
+                1.0,
+                2000.0,
+            )?;
+        }
+        DeviceProfile::SimLimb3 { .. } | DeviceProfile::SimBws { .. } => {}
     }
     Ok(p)
 }

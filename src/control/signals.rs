@@ -35,6 +35,12 @@ pub struct BwsSignals {
     pub m_z_comp: f64,
     pub support_force: f64,
     pub lyapunov: f64,
+    /// Set and measured speeds of both parts (the seed's Figs. 5, 18 and 19): `phi_d'` of
+    /// eq. (10), `phi'`, `x_d'`, `x'`.
+    pub phi_d_dot: f64,
+    pub phi_dot: f64,
+    pub x_d_dot: f64,
+    pub x_dot: f64,
 }
 
 impl BwsSignals {
@@ -59,6 +65,10 @@ impl BwsSignals {
             m_z_comp: out.m_z_comp,
             support_force: support_force_n,
             lyapunov: out.lyapunov,
+            phi_d_dot: out.phi_d_dot,
+            phi_dot: measured.phi_rad_per_s,
+            x_d_dot: setpoint.v_m_per_s,
+            x_dot: measured.x_m_per_s,
         }
     }
 }

@@ -41,7 +41,7 @@ pub enum Actuation {
 }
 
 /// How a BWS unit takes its motor command.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum BwsDrive {
     /// Torque from the PC's law at the law's own rate (the seed's simulation).

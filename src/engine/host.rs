@@ -16,7 +16,7 @@ use super::clock::RealClock;
 use super::core::{EngineCommand, EngineConfig, EngineCore, EngineEvent, EngineSample};
 use super::mode::{transition, DeviceKind, Mode, Refusal, Request};
 use super::runtime::{self, EngineError, EngineStatus};
-use crate::device::Device;
+use crate::device::{BwsDrive, Device};
 use crate::store::recorder::RecorderInput;
 
 /// How often the pump drains the engine's queues.
@@ -53,6 +53,7 @@ pub struct EngineHost {
     events: broadcast::Sender<EngineEvent>,
     samples: broadcast::Sender<LiveBatch>,
     device: DeviceKind,
+    bws_drive: BwsDrive,
     tick_hz: f64,
     running: Arc<AtomicBool>,
     pump: Option<JoinHandle<()>>,
@@ -66,6 +67,7 @@ impl EngineHost {
         recorder: mpsc::Sender<RecorderInput>,
     ) -> Result<Self, HostError> {
         let kind = device.kind();
+        let bws_drive = device.bws_drive();
         let (core, queues) = EngineCore::new(device, config);
         let mut handle = runtime::spawn(core, queues, RealClock::default(), config.tick_hz)?;
         // The command end stays here; the pump takes the rest of the handle.
@@ -115,6 +117,7 @@ impl EngineHost {
             events,
             samples,
             device: kind,
+            bws_drive,
             tick_hz: config.tick_hz,
             running,
             pump: Some(pump),
@@ -123,6 +126,11 @@ impl EngineHost {
 
     pub fn device(&self) -> DeviceKind {
         self.device
+    }
+
+    /// How the BWS unit's motor takes its command (torque for the limb).
+    pub fn bws_drive(&self) -> BwsDrive {
+        self.bws_drive
     }
 
     pub fn tick_hz(&self) -> f64 {

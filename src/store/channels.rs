@@ -98,7 +98,8 @@ macro_rules! bws_channel {
     };
 }
 
-static BWS: [Channel; 12] = [
+// Only ever appended to: a stored session's chunks are numbered by position here.
+static BWS: [Channel; 16] = [
     MODE,
     bws_channel!(x_d, "m"),
     bws_channel!(x, "m"),
@@ -111,6 +112,10 @@ static BWS: [Channel; 12] = [
     bws_channel!(m_z_comp, "N m"),
     bws_channel!(support_force, "N"),
     bws_channel!(lyapunov, ""),
+    bws_channel!(phi_d_dot, "rad/s"),
+    bws_channel!(phi_dot, "rad/s"),
+    bws_channel!(x_d_dot, "m/s"),
+    bws_channel!(x_dot, "m/s"),
 ];
 
 pub fn of_device(device: DeviceKind) -> &'static [Channel] {

@@ -11,12 +11,16 @@ export const CUFFS = ['thigh', 'shank', 'foot'];
 const DEG = 180 / Math.PI;
 
 // What each plot shows, per device: [channel, label, scale factor to the unit shown, dashed].
-export function liveLayout(device, torqueJoint = 1) {
+// A BWS unit whose drive runs in speed mode (`drive` 'speed') makes its torque itself: its
+// plot shows the set and actual drum speed instead; 'both' (review) shows either that exists.
+export function liveLayout(device, torqueJoint = 1, drive = 'torque') {
   if (device === 'bws') {
+    const torque = { name: 'Motor torque', title: 'Motor torque and its parts', unit: 'N m', series: [['bws/m_z', 'M_Z', 1], ['bws/m_z_pd', 'PD part', 1, true], ['bws/m_z_comp', 'compensation', 1, true]] };
+    const speed = { name: 'Drum speed', title: 'Drum speed: set vs actual', unit: 'rad/s', series: [['bws/phi_d_dot', 'φ′ set', 1, true], ['bws/phi_dot', 'φ′', 1]] };
     return [
       { name: 'Chair position', title: 'Chair position: set vs actual', unit: 'mm', series: [['bws/x_d', 'x set', 1e3, true], ['bws/x', 'x', 1e3]] },
       { name: 'Support force', title: 'Support force', unit: 'N', series: [['bws/support_force', 'support force', 1]] },
-      { name: 'Motor torque', title: 'Motor torque and its parts', unit: 'N m', series: [['bws/m_z', 'M_Z', 1], ['bws/m_z_pd', 'PD part', 1, true], ['bws/m_z_comp', 'compensation', 1, true]] },
+      ...(drive === 'speed' ? [speed] : drive === 'both' ? [torque, speed] : [torque]),
       { name: 'Drum angle', title: 'Drum angle: set vs actual', unit: '°', series: [['bws/phi_d', 'φ set', DEG, true], ['bws/phi', 'φ', DEG]] },
       { name: 'Errors', title: 'Errors', unit: 'mm / °', series: [['bws/e_p', 'position error (mm)', 1e3], ['bws/e_a', 'angle error (°)', DEG]] },
     ];

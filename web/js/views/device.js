@@ -45,7 +45,7 @@ export async function render(main, params, app) {
       shownKey = key;
       renderControls(controls, d, app, state);
     }
-    view.setDevice(d.device);
+    view.setDevice(d.device, d.bws_drive);
   };
   const off = app.onDevice(update);
   const offSession = app.live?.on('session', (m) => {
@@ -69,6 +69,7 @@ function renderStatus(card, d, app, state) {
     h('h2', {}, d.device === 'bws' ? 'Body-weight support unit' : 'Lower-limb robot'),
     h('dl', { class: 'facts' },
       h('dt', {}, 'Profile'), h('dd', {}, d.profile_name),
+      d.device === 'bws' ? [h('dt', {}, 'Drive'), h('dd', { id: 'bws-drive' }, d.bws_drive === 'speed' ? 'speed mode: the servo drive makes the torque' : 'torque from the control law')] : null,
       h('dt', {}, 'Mode'), h('dd', { class: `mode-text mode-${mode}`, id: 'device-mode', dataset: { mode } }, modeName(d.mode)),
       h('dt', {}, 'Supervisor'), h('dd', {}, mode === 'protective_stop' ? `stopped: ${d.stop_reason ?? 'unknown cause'}` : 'watching: all limits within range'),
       h('dt', {}, 'Held by'), h('dd', {}, d.holder ? `${d.holder.username}${mine ? ' (you)' : ''}` : 'nobody'),
@@ -352,9 +353,10 @@ class LiveView {
     this.raf = requestAnimationFrame(() => this.tick());
   }
 
-  setDevice(device) {
-    if (device === this.device) return;
+  setDevice(device, drive) {
+    if (device === this.device && drive === this.drive) return;
     this.device = device;
+    this.drive = drive;
     this.build();
   }
 
@@ -376,7 +378,7 @@ class LiveView {
       h('div', { class: 'live-top' }, this.canvas, this.readouts),
       this.health, this.plots);
     this.pose = new PoseView(this.canvas, this.device);
-    this.layout = liveLayout(this.device, this.state.torqueJoint);
+    this.layout = liveLayout(this.device, this.state.torqueJoint, this.drive);
     this.charts = this.layout.map((plot) => new RollingChart(this.plots, plot, { windowS: 10, pointsPerS: 2 * LIVE_RATE_HZ * POINTS_PER_FRAME }));
     this.subscribe();
   }

@@ -18,7 +18,7 @@ export async function fetchWindow(sessionId, layout, from, to) {
 // The layout of a stored session's plots: the live one, restricted to the channels it has.
 export function reviewLayout(session, torqueJoint) {
   const have = new Set(session.channels);
-  return liveLayout(session.device, torqueJoint)
+  return liveLayout(session.device, torqueJoint, 'both')
     .map((plot) => ({ ...plot, series: plot.series.filter(([name]) => have.has(name)) }))
     .filter((plot) => plot.series.length);
 }
