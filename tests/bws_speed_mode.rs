@@ -17,12 +17,29 @@ use rehab_console::engine::core::{
     BwsOptions, EngineCommand, EngineConfig, EngineCore, EngineEvent, EngineSample, ModeTag,
 };
 use rehab_console::engine::mode::Request;
+use rehab_console::engine::supervisor::StopCause;
 use rehab_console::model::bws::{BwsParams, BwsState};
 
 /// Worst passive error after `settle_s` of eq. (20) at `support_force_n`, the set speed
 /// reaching the drive `latency_ticks` engine ticks after the reading it was computed from;
 /// `None` if the chair leaves +-0.1 m (diverged).
 fn cascade_error(
+    gains: BwsGains,
+    support_force_n: f64,
+    latency_ticks: usize,
+    seconds: f64,
+) -> Option<f64> {
+    cascade_error_with(
+        SpeedServoConfig::default(),
+        gains,
+        support_force_n,
+        latency_ticks,
+        seconds,
+    )
+}
+
+fn cascade_error_with(
+    drive: SpeedServoConfig,
     gains: BwsGains,
     support_force_n: f64,
     latency_ticks: usize,
@@ -35,7 +52,7 @@ fn cascade_error(
         ..Default::default()
     };
     let mut plant = BwsSim::new(BwsSimConfig::default(), start);
-    let mut servo = SpeedServo::new(SpeedServoConfig::default(), p.inertia_kgm2);
+    let mut servo = SpeedServo::new(drive, p.inertia_kgm2);
     let mut law = BwsController::new(BwsControllerKind::PdCompensated, gains, p);
     law.reset(start.phi_rad);
     let mut in_flight: VecDeque<f64> = std::iter::repeat_n(0.0, latency_ticks).collect();
@@ -70,13 +87,49 @@ fn cascade_error(
     Some(worst)
 }
 
-/// A cascade that does not track: diverged, or off by more than half the pattern's swing.
+/// A cascade that does not track: diverged, or off by more than 2 mm (a fourteenth of eq.
+/// (20)'s swing; the working ones stay under 0.5 mm).
 fn fails(error: Option<f64>) -> bool {
-    error.is_none_or(|e| e > 0.01)
+    error.is_none_or(|e| e > 2e-3)
+}
+
+/// The gains the hardware defaults to, and the softer set for a slower drive or link.
+const SOFT: BwsGains = BwsGains {
+    lambda_a: 30.0,
+    lambda_p: 30.0,
+    k_a: 3.0,
+    k_p: 120.0,
+};
+
+fn drive(bandwidth_rad_per_s: f64) -> SpeedServoConfig {
+    SpeedServoConfig {
+        bandwidth_rad_per_s,
+        ..Default::default()
+    }
+}
+
+/// Asserts `gains` track eq. (20) to `bound` with up to `max_latency` ticks, loaded or not,
+/// on a drive of `bandwidth`, and fail one tick later.
+fn assert_latency_limit(gains: BwsGains, bandwidth: f64, max_latency: usize, bound: f64) {
+    for force in [0.0, 300.0] {
+        for latency in 0..=max_latency {
+            let e = cascade_error_with(drive(bandwidth), gains, force, latency, 4.0);
+            assert!(
+                e.is_some_and(|e| e < bound),
+                "{gains:?}, {bandwidth} rad/s drive, {force} N, {latency} ticks late: {e:?}"
+            );
+        }
+        let e = cascade_error_with(drive(bandwidth), gains, force, max_latency + 1, 4.0);
+        assert!(
+            fails(e),
+            "{gains:?}, {bandwidth} rad/s drive, {force} N, {} ticks late: tracked to {e:?}",
+            max_latency + 1
+        );
+    }
 }
 
 #[test]
-fn table_2_gains_fail_in_the_1_khz_cascade_and_the_speed_mode_gains_track() {
+fn table_2_gains_fail_in_the_1_khz_cascade() {
     // Table 2 was chosen for the torque law at >= 20 kHz; held over 1 ms as a set speed it
     // does not track at any latency, loaded or not.
     for latency in 0..=3 {
@@ -88,27 +141,68 @@ fn table_2_gains_fail_in_the_1_khz_cascade_and_the_speed_mode_gains_track() {
             );
         }
     }
-    // The speed-mode gains hold with up to three ticks of link latency (a serial board's
-    // reading is up to a tick old, its command up to a tick late, and one tick spare).
-    // Measured: 0.11-0.16 mm unloaded, 0.42-0.43 mm at 300 N, of eq. (20)'s 22 mm swing.
-    for latency in 0..=3 {
-        for (force, bound) in [(0.0, 2e-4), (300.0, 5e-4)] {
-            let worst = cascade_error(BwsGains::speed_mode(), force, latency, 4.0)
-                .unwrap_or_else(|| panic!("speed-mode gains, {force} N, {latency} late: diverged"));
+}
+
+#[test]
+fn the_speed_mode_gains_track_with_up_to_two_ticks_of_latency() {
+    // A serial board's reading is up to a tick old when the engine reads it, and the command
+    // up to a tick late at the drive. Measured: 0.15 mm of eq. (20)'s 28 mm swing.
+    assert_latency_limit(BwsGains::speed_mode(), 3000.0, 2, 2e-4);
+    // The drive's speed loop is inside the cascade: a slower one leaves less room.
+    assert_latency_limit(BwsGains::speed_mode(), 1000.0, 1, 2e-4);
+}
+
+#[test]
+fn softer_gains_buy_latency_with_stiffness() {
+    // Measured: 0.11-0.16 mm unloaded, 0.42-0.43 mm at 300 N.
+    assert_latency_limit(SOFT, 3000.0, 3, 5e-4);
+    assert_latency_limit(SOFT, 1000.0, 2, 5e-4);
+}
+
+/// The chair's settled position, holding `x_d = 0`, when the patient's weight on the harness
+/// steps from the `assumed_n` the law assumes to `load_n` (a patient leaning on the harness,
+/// or slumping into it).
+fn settled_chair_position(gains: BwsGains, assumed_n: f64, load_n: f64) -> f64 {
+    let p = BwsParams::default();
+    let dt = 1e-3;
+    let start = BwsState {
+        phi_rad: p.static_motor_angle(assumed_n),
+        ..Default::default()
+    };
+    let mut plant = BwsSim::new(BwsSimConfig::default(), start);
+    let mut servo = SpeedServo::new(SpeedServoConfig::default(), p.inertia_kgm2);
+    let mut law = BwsController::new(BwsControllerKind::PdCompensated, gains, p);
+    law.reset(start.phi_rad);
+    let hold = PassivePattern::Hold.setpoint(0.0);
+    let mut in_flight = 0.0;
+    let mut sum = 0.0;
+    let steps = 6000;
+    for k in 0..steps {
+        let out = law.step(&plant.state(), &hold, assumed_n, dt);
+        let command = std::mem::replace(&mut in_flight, law.set_speed(&out));
+        servo.drive(&mut plant, Some(command), load_n, dt);
+        if k >= steps - 1000 {
+            sum += plant.state().x_m;
+        }
+    }
+    sum / 1000.0
+}
+
+#[test]
+fn a_load_the_law_does_not_know_moves_the_chair_by_2_df_over_kp_lambda_p() {
+    // Eq. (10) at rest: k_p lambda_p e_p + k_s x - k_s c phi - 2F = 0, and the plant's second
+    // row at rest gives k_s x - k_s c phi = 2 F_true; so x = 2 (F_true - F) / (k_p lambda_p).
+    // The cascade's stiffness against a patient leaning on the harness is k_p lambda_p /  2.
+    for gains in [BwsGains::speed_mode(), SOFT] {
+        for (assumed, load) in [(0.0, 50.0), (150.0, 100.0), (300.0, 330.0)] {
+            let x = settled_chair_position(gains, assumed, load);
+            let expected = 2.0 * (load - assumed) / (gains.k_p * gains.lambda_p);
             assert!(
-                worst < bound,
-                "speed-mode gains, {force} N, {latency} ticks late: passive error {worst} m"
+                (x - expected).abs() < 0.02 * expected.abs(),
+                "{gains:?}: {load} N on a law assuming {assumed} N: chair at {x} m, expected {expected} m"
             );
         }
     }
-    // The limit is the loop's, not lambda_p's alone: lambda_a = 120 on top of the plant's own
-    // k_s / b_s = 323 1/s in eq. (10) still tracks at two ticks but fails at three.
-    let fast_active = BwsGains {
-        lambda_a: 120.0,
-        ..BwsGains::speed_mode()
-    };
-    assert!(!fails(cascade_error(fast_active, 0.0, 2, 3.0)));
-    assert!(fails(cascade_error(fast_active, 0.0, 3, 3.0)));
 }
 
 fn engine_bws(support_force_n: f64, pattern: PassivePattern, ticks: u64) -> Vec<EngineSample> {
@@ -162,9 +256,13 @@ fn the_engine_runs_a_speed_mode_unit_at_one_law_step_a_tick() {
         let worst = late.iter().map(|s| s.bws.e_p.abs()).fold(0.0, f64::max);
         let swing = late.iter().map(|s| s.bws.x_d).fold(f64::MIN, f64::max)
             - late.iter().map(|s| s.bws.x_d).fold(f64::MAX, f64::min);
+        eprintln!(
+            "{pattern:?} at {force} N: worst passive error {worst:.2e} m of a {swing:.3} m swing"
+        );
         assert!(swing > 0.01, "{pattern:?}: pattern swing {swing} m");
+        // Measured 40 um unloaded, 11 um at 300 N (the torque law at 20 kHz: micrometres).
         assert!(
-            worst < 0.04 * swing,
+            worst < 1e-4,
             "{pattern:?} at {force} N: passive error {worst} m of a {swing} m swing"
         );
         // The rope carries the support; no torque leaves the PC (the drive makes it).
@@ -172,4 +270,57 @@ fn the_engine_runs_a_speed_mode_unit_at_one_law_step_a_tick() {
         assert!((mean_force - force).abs() < 5.0, "{mean_force} N");
         assert!(late.iter().all(|s| s.bws.m_z == 0.0 && s.bws.m_z_pd == 0.0));
     }
+}
+
+#[test]
+fn a_drive_that_cannot_follow_is_stopped_for_its_following_error() {
+    // A drive whose peak torque (0.3 N m) is below what 300 N of support needs at the screw
+    // (2 F c = 0.48 N m): it falls behind its set speed as the support ramps in.
+    let p = BwsParams::default();
+    let weak = SpeedServoConfig {
+        torque_limit_nm: 0.3,
+        ..Default::default()
+    };
+    let plant = BwsSim::new(BwsSimConfig::default(), BwsState::default());
+    let (mut core, mut q) = EngineCore::new(
+        SimBwsDevice::with_speed_servo(plant, SpeedServo::new(weak, p.inertia_kgm2)),
+        EngineConfig::default(),
+    );
+    q.commands
+        .push(EngineCommand::SetBwsOptions(BwsOptions {
+            support_force_n: 300.0,
+            pattern: PassivePattern::HealthyGait,
+            controller: BwsControllerKind::PdCompensated,
+        }))
+        .unwrap();
+    q.commands
+        .push(EngineCommand::Request(Request::StartBws))
+        .unwrap();
+    let (mut samples, mut stop) = (Vec::new(), None);
+    for k in 0..5000 {
+        if k % 100 == 0 {
+            q.commands.push(EngineCommand::Heartbeat).unwrap();
+        }
+        core.tick();
+        while let Ok(s) = q.samples.pop() {
+            samples.push(s);
+        }
+        while let Ok(e) = q.events.pop() {
+            if let EngineEvent::ProtectiveStop { tick, cause } = e {
+                stop.get_or_insert((tick, cause));
+            }
+        }
+    }
+    let (tick, cause) = stop.expect("no protective stop");
+    assert!(
+        matches!(cause, StopCause::BwsFollowingError { error_rad } if error_rad.abs() > 2.0),
+        "{cause:?} at tick {tick}"
+    );
+    // Caught while the chair is still well inside its travel.
+    let at_stop = samples.iter().find(|s| s.tick == tick).unwrap();
+    assert!(at_stop.bws.x.abs() < 0.025, "chair at {} m", at_stop.bws.x);
+    eprintln!(
+        "stopped at tick {tick}, chair at {:.2} mm",
+        at_stop.bws.x * 1e3
+    );
 }

@@ -454,6 +454,9 @@ fn the_emulate_board_command_serves_a_board_at_a_path() {
         while !path.exists() && began.elapsed() < Duration::from_secs(5) {
             std::thread::sleep(Duration::from_millis(10));
         }
+        // The PC comes late, as a server started after the board does: by then the board's
+        // frames have filled the line's buffer (a pty holds under a second of them).
+        std::thread::sleep(Duration::from_millis(1500));
         // Opened the way the server will: from a device profile.
         use rehab_console::device::profile::DeviceProfile;
         use rehab_console::device::Reading;
@@ -467,18 +470,25 @@ fn the_emulate_board_command_serves_a_board_at_a_path() {
             }
         };
         let mut opened = profile.open().unwrap();
+        // The first reading is the board's latest, not the oldest buffered one.
         match opened.read() {
             Ok(Reading::Limb3(r)) if device == "limb3" => {
-                assert!(r.angle_rad.iter().all(|a| a.abs() < 0.05), "{r:?}");
+                assert!(r.time_s > 1.4, "{r:?}");
             }
             Ok(Reading::Bws(r)) if device == "bws" => {
+                assert!(r.time_s > 1.4, "{r:?}");
                 // Unloaded and undriven: the chair and the motor rest at zero.
                 assert!(r.x_m.abs() < 1e-4 && r.phi_rad.abs() < 0.05, "{r:?}");
                 assert_eq!(opened.bws_drive(), rehab_console::device::BwsDrive::Speed);
             }
             other => panic!("{device}: read {other:?}"),
         }
-        drop(opened);
+        // What was buffered before the PC listened is gone: no stale frames, no gap.
+        let (mut core, mut q) = EngineCore::new(opened, tolerant_link::<()>().1);
+        let (mut samples, mut events) = (Vec::new(), Vec::new());
+        run(&mut core, &mut q, 300, |_, _| {}, &mut samples, &mut events);
+        assert_eq!(first_stop(&events), None, "{device}: {events:?}");
+        drop(core);
         let out = child.wait_with_output().unwrap();
         assert!(out.status.success());
         let stderr = String::from_utf8_lossy(&out.stderr);
@@ -571,7 +581,7 @@ fn a_bws_session_over_the_wire_matches_the_simulated_speed_mode_unit() {
     println!("passive error over the wire: rms {wire_rms:e} m, worst {wire_worst:e} m; simulated: rms {sim_rms:e} m, worst {sim_worst:e} m");
     // Stated bound: the wire's error within a factor of 2 of the simulated unit's (the link
     // adds up to a tick of latency and the board's own clock), and both under 0.5 mm of
-    // eq. (20)'s 22 mm swing.
+    // eq. (20)'s 28 mm swing.
     assert!(
         wire_rms < 2.0 * sim_rms + 2e-5 && sim_rms < 2.0 * wire_rms + 2e-5,
         "rms passive error over the wire {wire_rms} m, simulated {sim_rms} m"

@@ -314,7 +314,9 @@ pub async fn choose_profile(
         req.profile_id,
     )?;
     drop(host);
+    let previous = state.device.control.lock().await.profile_id;
     let mut slot = state.device.host.write().await;
+    // The old device goes first: the new profile may name the same port.
     if let Some(old) = slot.take() {
         let _ = tokio::task::spawn_blocking(move || drop(old)).await;
     }
@@ -331,10 +333,33 @@ pub async fn choose_profile(
             });
         }
         Err(e) => {
-            control.profile_id = None;
-            control.profile_name = String::new();
+            // Back to what ran before, so a wrong port does not leave the clinic without a
+            // device (the holder keeps it).
+            let restored = match previous {
+                Some(id) => match state.store.profile(id).await {
+                    Ok(p) => start_host(&p, state.recorder.clone())
+                        .await
+                        .ok()
+                        .map(|h| (p, h)),
+                    Err(_) => None,
+                },
+                None => None,
+            };
+            let still = match restored {
+                Some((p, h)) => {
+                    *slot = Some(Arc::new(h));
+                    control.profile_id = Some(p.id);
+                    control.profile_name = p.name.clone();
+                    format!("; still on {}", p.name)
+                }
+                None => {
+                    control.profile_id = None;
+                    control.profile_name = String::new();
+                    "; no device is running".to_owned()
+                }
+            };
             return Err(
-                ApiError::conflict(format!("could not open {}: {e}", profile.name))
+                ApiError::conflict(format!("could not open {}: {e}{still}", profile.name))
                     .with_field("profile_id"),
             );
         }
@@ -360,10 +385,13 @@ pub async fn start_host(
     recorder: tokio::sync::mpsc::Sender<RecorderInput>,
 ) -> Result<EngineHost, String> {
     let connection = profile.connection.0.clone();
-    let config = profile.gains.0.applied_to(EngineConfig {
+    let mut config = profile.gains.0.applied_to(EngineConfig {
         zero_offsets_rad: profile.zero_offsets_rad.0,
         ..EngineConfig::default()
     });
+    if let Some(silent) = connection.silent_after_ticks() {
+        config.limits.stale_ticks = config.limits.stale_ticks.max(silent + 1);
+    }
     tokio::task::spawn_blocking(move || {
         let device = connection.open().map_err(|e| e.to_string())?;
         EngineHost::start(device, config, recorder).map_err(|e| e.to_string())
@@ -596,11 +624,7 @@ async fn start_session(
     }
     let device = host.device();
     host.send(EngineCommand::NarrowLimits(
-        start
-            .patient
-            .limits
-            .0
-            .applied_to(&EngineConfig::default().limits),
+        start.patient.limits.0.applied_to(&host.limits()),
     ))?;
     for command in prepare {
         host.send(command)?;

@@ -55,8 +55,9 @@ impl BwsGains {
     pub fn speed_mode() -> Self {
         Self {
             lambda_a: 30.0,
-            lambda_p: 30.0,
-            ..Self::default()
+            lambda_p: 60.0,
+            k_a: 3.0,
+            k_p: 1000.0,
         }
     }
 }

@@ -94,6 +94,16 @@ pub enum ProfileError {
 }
 
 impl DeviceProfile {
+    /// A board's link tolerates this many ticks without a new frame; the engine's staleness
+    /// check must tolerate as many, or it would stop first for the same gap.
+    pub fn silent_after_ticks(&self) -> Option<u32> {
+        match self {
+            Self::SerialLimb3 { serial } => Some(serial.silent_after_ticks),
+            Self::SerialBws { serial } => Some(serial.silent_after_ticks),
+            Self::SimLimb3 { .. } | Self::SimBws { .. } => None,
+        }
+    }
+
     pub fn open(&self) -> Result<Box<dyn Device>, ProfileError> {
         Ok(match self {
             Self::SimLimb3 {

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::mode::{transition, DeviceKind, JointMask, Mode, Refusal, Request, Resumable};
 use super::supervisor::{SafetyLimits, StopCause, Supervisor};
-use crate::control::bws::{BwsController, BwsControllerKind, BwsGains};
+use crate::control::bws::{BwsControlOutput, BwsController, BwsControllerKind, BwsGains};
 use crate::control::limb3::{
     DriveLimits, Limb3ControlInput, Limb3Controller, Limb3ControllerConfig, PffcGains,
 };
@@ -332,6 +332,13 @@ pub struct EngineCore<D: Device> {
     /// The pattern's weight, fading in on a start or resume and out on a pause or stop.
     bws_fade: Fade,
     last_bws_torque: f64,
+    /// Whether the BWS law has taken its starting point from the unit's first reading.
+    bws_seeded: bool,
+    /// Where the chair was then: the patterns move about it.
+    bws_x_zero_m: f64,
+    /// Device time of the last BWS reading, and what the law made of it.
+    last_bws_reading_s: f64,
+    last_bws_out: BwsControlOutput,
     pending_drops: u64,
     drops: DropCounters,
     commands: Consumer<EngineCommand>,
@@ -405,6 +412,10 @@ impl<D: Device> EngineCore<D> {
             bws_t_s: 0.0,
             bws_fade: Fade::OFF,
             last_bws_torque: 0.0,
+            bws_seeded: false,
+            bws_x_zero_m: 0.0,
+            last_bws_reading_s: f64::NAN,
+            last_bws_out: BwsControlOutput::default(),
             pending_drops: 0,
             drops: DropCounters::default(),
             commands: command_rx,
@@ -1089,10 +1100,6 @@ impl<D: Device> EngineCore<D> {
             BwsDrive::Speed => 1,
         };
         let h = self.dt / f64::from(n);
-        let target_force = match self.mode {
-            Mode::Bws | Mode::Paused { .. } => self.bws_options.support_force_n,
-            _ => self.bws_force_n,
-        };
         for _ in 0..n {
             let reading = match self.device.read() {
                 Ok(Reading::Bws(r)) if self.device.health().is_ok() => r,
@@ -1104,6 +1111,22 @@ impl<D: Device> EngineCore<D> {
                     self.stop(StopCause::DeviceFault);
                     return self.finish_off(sample);
                 }
+            };
+            if !self.bws_seeded {
+                // The unit may already carry a patient (or hold a wound-up motor): the law
+                // starts from what the rope, the chair and the motor measure, as the seed's
+                // bench zeroed its coordinates under the preload; otherwise its first
+                // set-point would be a jump no drive can follow.
+                self.bws_seeded = true;
+                self.bws_x_zero_m = reading.x_m;
+                self.bws_force_n = reading.support_force_n.max(0.0);
+                self.bws_force_ramp = ForceRamp::settled_at(self.bws_force_n);
+                self.bws.reset(reading.phi_rad);
+                self.last_bws_phi = reading.phi_rad;
+            }
+            let target_force = match self.mode {
+                Mode::Bws | Mode::Paused { .. } => self.bws_options.support_force_n,
+                _ => self.bws_force_n,
             };
             self.bws_force_n =
                 self.bws_force_ramp
@@ -1118,10 +1141,20 @@ impl<D: Device> EngineCore<D> {
                 (PassivePattern::Recorded, Some(r)) => r.setpoint(self.bws_t_s),
                 _ => pattern.setpoint(self.bws_t_s),
             };
-            let sp = envelope.apply(&raw);
+            let mut sp = envelope.apply(&raw);
+            sp.x_m += self.bws_x_zero_m;
             // No torque blend here: the same law runs in Idle and BWS, and it must see its
             // own output. Its inputs change smoothly instead (pattern fade-in, force ramp).
-            let mut out = self.bws.step(&reading.state(), &sp, self.bws_force_n, h);
+            // A speed-mode unit's law steps once per new frame: a board that skips a sample
+            // must not make eq. (12) integrate a frozen state (its set speed is held).
+            let repeated = drive == BwsDrive::Speed && reading.time_s == self.last_bws_reading_s;
+            self.last_bws_reading_s = reading.time_s;
+            let mut out = if repeated {
+                self.last_bws_out
+            } else {
+                self.bws.step(&reading.state(), &sp, self.bws_force_n, h)
+            };
+            self.last_bws_out = out;
             let set_speed = self.bws.set_speed(&out);
             if drive == BwsDrive::Speed {
                 // No torque leaves the PC: the drive's current loop makes it.
@@ -1129,7 +1162,11 @@ impl<D: Device> EngineCore<D> {
             }
             let m_z = out.m_z;
             if !matches!(self.mode, Mode::ProtectiveStop { .. }) {
-                if let Some(cause) = self.supervisor.check_bws(&reading, m_z) {
+                let following = match drive {
+                    BwsDrive::Speed => self.supervisor.check_bws_following(out.e_a),
+                    BwsDrive::Torque => None,
+                };
+                if let Some(cause) = self.supervisor.check_bws(&reading, m_z).or(following) {
                     self.stop(cause);
                 }
             }
@@ -1409,6 +1446,17 @@ struct ForceRamp {
 }
 
 impl ForceRamp {
+    /// Already at `force_n`, not moving.
+    fn settled_at(force_n: f64) -> Self {
+        Self {
+            from_n: force_n,
+            to_n: force_n,
+            elapsed_s: 0.0,
+            duration_s: 0.0,
+            now_n: force_n,
+        }
+    }
+
     fn advance(&mut self, target_n: f64, dt: f64, peak_rate_n_per_s: f64) -> f64 {
         if target_n != self.to_n {
             // 1.875 is the peak of the minimum-jerk speed profile over its mean.

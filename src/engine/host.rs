@@ -54,6 +54,8 @@ pub struct EngineHost {
     samples: broadcast::Sender<LiveBatch>,
     device: DeviceKind,
     bws_drive: BwsDrive,
+    /// The limits the engine started with (a patient's narrow them per session).
+    limits: super::supervisor::SafetyLimits,
     tick_hz: f64,
     running: Arc<AtomicBool>,
     pump: Option<JoinHandle<()>>,
@@ -118,6 +120,7 @@ impl EngineHost {
             samples,
             device: kind,
             bws_drive,
+            limits: config.limits,
             tick_hz: config.tick_hz,
             running,
             pump: Some(pump),
@@ -126,6 +129,11 @@ impl EngineHost {
 
     pub fn device(&self) -> DeviceKind {
         self.device
+    }
+
+    /// The limits the engine started with, before any patient's.
+    pub fn limits(&self) -> super::supervisor::SafetyLimits {
+        self.limits
     }
 
     /// How the BWS unit's motor takes its command (torque for the limb).

@@ -24,6 +24,11 @@ pub struct SafetyLimits {
     pub bws_support_force_max_n: f64,
     pub bws_travel_max_m: f64,
     pub bws_motor_torque_max_nm: f64,
+    /// Largest `|phi_d - phi|` of a speed-mode drive: a drive that falls this far behind its
+    /// set speed cannot follow it (saturated, undersized or failing), and the cascade left
+    /// running would wind up. Normal sessions stay within milliradians (the limit leaves
+    /// room for a board that misses a few samples while the motor runs at 100 rad/s).
+    pub bws_following_error_max_rad: f64,
     /// Readings whose device time has not moved for this many ticks are stale.
     pub stale_ticks: u32,
     /// Load cells that repeat the same bits for this many ticks are frozen (a live cell
@@ -44,6 +49,7 @@ impl Default for SafetyLimits {
             bws_support_force_max_n: 750.0,
             bws_travel_max_m: 0.05,
             bws_motor_torque_max_nm: 5.0,
+            bws_following_error_max_rad: 2.0,
             stale_ticks: 2,
             frozen_ticks: 50,
         }
@@ -80,6 +86,9 @@ impl SafetyLimits {
             bws_motor_torque_max_nm: self
                 .bws_motor_torque_max_nm
                 .min(other.bws_motor_torque_max_nm),
+            bws_following_error_max_rad: self
+                .bws_following_error_max_rad
+                .min(other.bws_following_error_max_rad),
             stale_ticks: self.stale_ticks.min(other.stale_ticks),
             frozen_ticks: self.frozen_ticks.min(other.frozen_ticks),
         }
@@ -134,6 +143,9 @@ pub enum StopCause {
     BwsMotorTorque {
         torque_nm: f64,
     },
+    BwsFollowingError {
+        error_rad: f64,
+    },
 }
 
 impl StopCause {
@@ -176,6 +188,7 @@ impl StopCause {
             Self::BwsSupportForce { force_n } => format!("{force_n:.0} N"),
             Self::BwsTravel { x_m } => format!("{:.1} mm", x_m * 1e3),
             Self::BwsMotorTorque { torque_nm } => format!("{torque_nm:.1} N m"),
+            Self::BwsFollowingError { error_rad } => format!("{error_rad:.2} rad behind"),
             Self::EStop | Self::SensorNotFinite | Self::SensorStale | Self::DeviceFault => {
                 return self.describe().to_owned()
             }
@@ -201,6 +214,7 @@ impl StopCause {
             Self::BwsSupportForce { .. } => "the support force exceeded its limit",
             Self::BwsTravel { .. } => "the harness travelled beyond its limit",
             Self::BwsMotorTorque { .. } => "the support motor was asked for too much torque",
+            Self::BwsFollowingError { .. } => "the support drive could not follow its set speed",
         }
     }
 }
@@ -331,6 +345,12 @@ impl Supervisor {
             });
         }
         self.check_fresh(reading.time_s)
+    }
+
+    /// A speed-mode drive's following error (the torque check has nothing to see there).
+    pub fn check_bws_following(&self, error_rad: f64) -> Option<StopCause> {
+        (error_rad.abs() > self.limits.bws_following_error_max_rad)
+            .then_some(StopCause::BwsFollowingError { error_rad })
     }
 
     fn check_fresh(&mut self, device_time_s: f64) -> Option<StopCause> {

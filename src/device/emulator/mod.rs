@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use super::protocol::{encode, Decoder, Message, MAX_FRAME};
-use super::serial::STATUS_RESTARTED;
+use super::serial::{STATUS_RESTARTED, STATUS_WATCHDOG};
 use crate::engine::clock::{Clock, RealClock};
 
 /// What runs behind the emulated board.
@@ -53,9 +53,8 @@ pub enum BoardFault {
     Restart,
 }
 
-/// Status bit 0: drives enabled; bit 1: board watchdog expired.
+/// Status bit 0: drives enabled.
 const STATUS_DRIVES_ON: u16 = 1;
-const STATUS_WATCHDOG: u16 = 1 << 1;
 
 pub struct EmulatorHandle<P> {
     faults: rtrb::Producer<BoardFault>,
@@ -122,7 +121,12 @@ pub fn spawn<P: BoardPlant>(
             let mut deadline = clock.now();
             while flag.load(Ordering::Acquire) {
                 deadline += period;
-                clock.wait_until(deadline);
+                let woke = clock.wait_until(deadline);
+                // Descheduled (a VM pauses us now and then), the board samples on from now
+                // instead of sending a burst of frames the PC would take as one jump.
+                if woke > deadline + period {
+                    deadline = woke;
+                }
                 // Commands in.
                 if let Ok(n) = port.read(&mut rx) {
                     decoder.feed(&rx[..n], |f| match f.map(|f| f.message) {
@@ -192,10 +196,19 @@ pub fn spawn<P: BoardPlant>(
                     }
                     continue;
                 }
-                if port.write_all(&bytes[..len]).is_err() {
-                    return plant;
+                match port.write_all(&bytes[..len]) {
+                    Ok(()) => {
+                        sent.fetch_add(1, Ordering::AcqRel);
+                    }
+                    // Nobody reads the line yet (no PC has opened it) and its buffer is full:
+                    // the frame is lost, as a UART's would be.
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                        ) => {}
+                    Err(_) => return plant,
                 }
-                sent.fetch_add(1, Ordering::AcqRel);
             }
             plant
         })?;

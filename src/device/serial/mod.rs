@@ -27,6 +27,8 @@ pub use limb3::{Limb3Calibration, SerialLimb3Device};
 
 /// Status bit the board sets after a restart (docs/protocol.md).
 pub const STATUS_RESTARTED: u16 = 1 << 6;
+/// Status bit the board sets while its command watchdog has expired.
+pub const STATUS_WATCHDOG: u16 = 1 << 1;
 /// Status bits that are faults (watchdog, temperature, current, encoder, ADC, restart).
 pub const STATUS_FAULTS: u16 = 0b0111_1110;
 
@@ -152,13 +154,14 @@ pub struct BoardLink<S> {
 
 /// Opens the port a profile names.
 fn open_port(path: &str, baud: u32) -> Result<Box<dyn serialport::SerialPort>, SerialError> {
-    serialport::new(path, baud)
+    let port = serialport::new(path, baud)
         .timeout(Duration::from_millis(1))
         .open()
         .map_err(|source| SerialError::Open {
             path: path.to_owned(),
             source,
-        })
+        })?;
+    Ok(port)
 }
 
 impl<S: SensorMessage> BoardLink<S> {
@@ -167,6 +170,10 @@ impl<S: SensorMessage> BoardLink<S> {
         config: &LinkConfig<C>,
         mut port: Box<dyn serialport::SerialPort>,
     ) -> Result<Self, SerialError> {
+        // Without what the board sent before: frames buffered while nobody listened are
+        // stale, and the gap after them would read as lost frames.
+        port.clear(serialport::ClearBuffer::Input)
+            .map_err(|e| SerialError::Thread(e.into()))?;
         let (mut rx_in, rx) = rtrb::RingBuffer::new(256);
         let (tx, mut tx_out) = rtrb::RingBuffer::<Outgoing>::new(64);
         let running = Arc::new(AtomicBool::new(true));
@@ -235,22 +242,27 @@ impl<S: SensorMessage> BoardLink<S> {
         });
     }
 
-    /// Waits until the board has sent its first frame (before the engine starts ticking).
+    /// Waits (before the engine starts ticking) until the board has taken our configuration:
+    /// a frame without the restart and watchdog flags, which any board that has been waiting
+    /// for a PC shows. False if nothing came at all; a board that keeps other fault flags
+    /// counts as ready, and the engine's first tick reports them.
     pub fn wait_until_ready(&mut self, timeout: Duration) -> bool {
         let began = std::time::Instant::now();
-        while began.elapsed() < timeout {
+        loop {
             while let Ok(event) = self.rx.pop() {
                 if let RxEvent::Frame(f) = event {
                     self.accept(f);
                 }
             }
-            if self.latest.is_some() {
+            let configured = self
+                .latest
+                .is_some_and(|f| f.status_flags() & (STATUS_RESTARTED | STATUS_WATCHDOG) == 0);
+            if configured || began.elapsed() >= timeout {
                 self.ticks_without_frame = 0;
-                return true;
+                return self.latest.is_some();
             }
             std::thread::sleep(Duration::from_micros(200));
         }
-        false
     }
 
     /// Queues a frame for the I/O thread; never blocks.

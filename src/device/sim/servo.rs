@@ -1,8 +1,9 @@
 //! A servo drive in speed mode, as the BWS unit's hardware has it (the seed: "the signal sent
 //! from the computer was proportional to the set rotational speed and the servoinverter
 //! controlled the motor torque"): a PI loop on the motor's speed, run by the drive at its own
-//! rate, with a torque limit and anti-windup. The board emulator and the speed-mode simulated
-//! unit share it, so the two differ only by the serial link.
+//! rate, with a torque limit and anti-windup, and the motor's holding brake when disabled.
+//! The board emulator and the speed-mode simulated unit share it, so the two differ only by
+//! the serial link.
 
 use serde::{Deserialize, Serialize};
 
@@ -17,6 +18,9 @@ pub struct SpeedServoConfig {
     pub torque_limit_nm: f64,
     /// The drive's loop rate, Hz.
     pub loop_rate_hz: f64,
+    /// Disabled, the motor's holding brake engages (a BWS unit must not drop its patient):
+    /// modelled as the same loop at zero speed, limited to the brake's torque, N m.
+    pub brake_torque_nm: f64,
 }
 
 impl Default for SpeedServoConfig {
@@ -25,6 +29,7 @@ impl Default for SpeedServoConfig {
             bandwidth_rad_per_s: 3000.0,
             torque_limit_nm: 5.0,
             loop_rate_hz: 20_000.0,
+            brake_torque_nm: 2.0,
         }
     }
 }
@@ -56,8 +61,11 @@ impl SpeedServo {
 
     /// One loop of the drive: the torque for the speed error, held for `dt`.
     pub fn torque(&mut self, set_speed: f64, measured_speed: f64, dt: f64) -> f64 {
+        self.limited_torque(set_speed, measured_speed, dt, self.config.torque_limit_nm)
+    }
+
+    fn limited_torque(&mut self, set_speed: f64, measured_speed: f64, dt: f64, limit: f64) -> f64 {
         let (k_p, k_i) = self.gains;
-        let limit = self.config.torque_limit_nm;
         let error = set_speed - measured_speed;
         let unclamped = k_p * error + self.integral_nm + k_i * error * dt;
         // Anti-windup: the integral only grows while the output is inside the limit.
@@ -67,13 +75,8 @@ impl SpeedServo {
         unclamped.clamp(-limit, limit)
     }
 
-    /// Released drives: the integral empties, as a real drive's does when disabled.
-    pub fn release(&mut self) {
-        self.integral_nm = 0.0;
-    }
-
-    /// Runs the drive against `plant` for `dt` at the drive's own rate; `None` releases it.
-    /// Returns the mean torque applied.
+    /// Runs the drive against `plant` for `dt` at the drive's own rate; `None` disables it
+    /// and the brake holds. Returns the mean torque applied.
     pub fn drive(
         &mut self,
         plant: &mut BwsSim,
@@ -85,12 +88,10 @@ impl SpeedServo {
         let h = dt / steps;
         let mut total = 0.0;
         for _ in 0..steps as u32 {
+            let speed = plant.state().phi_rad_per_s;
             let torque = match set_speed {
-                Some(w) => self.torque(w, plant.state().phi_rad_per_s, h),
-                None => {
-                    self.release();
-                    0.0
-                }
+                Some(w) => self.torque(w, speed, h),
+                None => self.limited_torque(0.0, speed, h, self.config.brake_torque_nm),
             };
             plant.step(torque, support_force_n, h);
             total += torque;
@@ -157,5 +158,25 @@ mod tests {
         // Asked to stop, the torque turns round at once: no integral to unwind.
         let t = servo.torque(0.0, plant.state().phi_rad_per_s, 5e-5);
         assert!(t < 0.0, "{t}");
+    }
+
+    #[test]
+    fn disabled_it_brakes_and_holds_the_patient() {
+        // 300 N on the harness with the drive disabled: the brake holds the motor, so the
+        // chair only settles into the spring's deflection, 2 F / k_s = 6.2 mm.
+        let p = BwsParams::default();
+        let mut plant = BwsSim::new(BwsSimConfig::default(), BwsState::default());
+        let mut servo = SpeedServo::new(SpeedServoConfig::default(), p.inertia_kgm2);
+        for _ in 0..2000 {
+            servo.drive(&mut plant, None, 300.0, 1e-3);
+        }
+        let s = plant.state();
+        let expected = 2.0 * 300.0 / p.spring_stiffness_n_per_m;
+        assert!(s.phi_rad.abs() < 0.01, "motor turned to {} rad", s.phi_rad);
+        assert!(
+            (s.x_m - expected).abs() < 0.05 * expected,
+            "chair at {} m",
+            s.x_m
+        );
     }
 }
