@@ -111,23 +111,7 @@ async fn body_weight_support_at_a_share_of_the_patients_weight() {
         .await;
     assert_eq!(status, 201, "{body}");
     let id = body["session_id"].as_i64().unwrap();
-    // The support ramps up at 200 N/s and the pattern fades in over 2 s: 5 s in all.
-    admin
-        .wait_for(
-            &format!("/api/sessions/{id}"),
-            Duration::from_secs(20),
-            |s| s["sample_count"].as_i64().unwrap() >= 5000,
-        )
-        .await;
-    admin.post_empty("/api/device/stop").await;
-    let session = admin
-        .wait_for(
-            &format!("/api/sessions/{id}"),
-            Duration::from_secs(5),
-            |s| !s["outcome"].is_null(),
-        )
-        .await;
-    assert_eq!(session["outcome"], "completed", "{session}");
+    let session = five_seconds_of_support(&admin, id).await;
     // g = 9.81 m/s^2 throughout, as in the seeds.
     let target = 30.0 / 100.0 * 70.0 * 9.81;
     let support = session["settings"]["support_force_n"].as_f64().unwrap();
@@ -163,6 +147,28 @@ async fn body_weight_support_at_a_share_of_the_patients_weight() {
         .map(|v| v.as_f64().unwrap().abs())
         .fold(0.0, f64::max);
     assert!(peak_e < 1e-4, "passive error {peak_e} m");
+}
+
+/// Lets the session `id` record 5 s (the support ramps up at 200 N/s and the pattern fades
+/// in over 2 s), stops it, and returns it, completed.
+async fn five_seconds_of_support(admin: &common::Client, id: i64) -> serde_json::Value {
+    admin
+        .wait_for(
+            &format!("/api/sessions/{id}"),
+            Duration::from_secs(20),
+            |s| s["sample_count"].as_i64().unwrap() >= 5000,
+        )
+        .await;
+    admin.post_empty("/api/device/stop").await;
+    let session = admin
+        .wait_for(
+            &format!("/api/sessions/{id}"),
+            Duration::from_secs(5),
+            |s| !s["outcome"].is_null(),
+        )
+        .await;
+    assert_eq!(session["outcome"], "completed", "{session}");
+    session
 }
 
 /// The BWS unit's board through the server: a profile naming a missing port is refused and
@@ -254,22 +260,7 @@ async fn body_weight_support_over_the_emulated_bws_board() {
         panic!("{body}; device {}", device["stop_reason"]);
     }
     let id = body["session_id"].as_i64().unwrap();
-    admin
-        .wait_for(
-            &format!("/api/sessions/{id}"),
-            Duration::from_secs(20),
-            |s| s["sample_count"].as_i64().unwrap() >= 5000,
-        )
-        .await;
-    admin.post_empty("/api/device/stop").await;
-    let session = admin
-        .wait_for(
-            &format!("/api/sessions/{id}"),
-            Duration::from_secs(5),
-            |s| !s["outcome"].is_null(),
-        )
-        .await;
-    assert_eq!(session["outcome"], "completed", "{session}");
+    let session = five_seconds_of_support(&admin, id).await;
     let t_end = session["sample_count"].as_f64().unwrap() / 1000.0;
     let (status, window) = admin
         .get(&format!(

@@ -251,7 +251,7 @@ async fn patients_programmes_trajectories_and_profiles() {
     assert_eq!(status, 201, "{body}");
     assert_eq!(body["device"], "bws");
     assert_eq!(body["gains"]["bws"]["lambda_p"], 6200.0);
-    assert_eq!(body["gains"]["bws_speed"]["lambda_p"], 30.0);
+    assert_eq!(body["gains"]["bws_speed"]["lambda_p"], 60.0);
     let calibration = &body["connection"]["serial"]["calibration"];
     assert_eq!(calibration["lvdt_m_per_count"], 2e-6);
     assert_eq!(calibration["motor_counts_per_rev"], 131072.0);

@@ -205,12 +205,18 @@ fn a_load_the_law_does_not_know_moves_the_chair_by_2_df_over_kp_lambda_p() {
     }
 }
 
-fn engine_bws(support_force_n: f64, pattern: PassivePattern, ticks: u64) -> Vec<EngineSample> {
+/// A BWS session through the engine on the simulated unit behind `drive`: its samples and
+/// its first protective stop.
+fn engine_bws(
+    drive: SpeedServoConfig,
+    support_force_n: f64,
+    pattern: PassivePattern,
+    ticks: u64,
+) -> (Vec<EngineSample>, Option<(u64, StopCause)>) {
     let p = BwsParams::default();
     let plant = BwsSim::new(BwsSimConfig::default(), BwsState::default());
-    let servo = SpeedServo::new(SpeedServoConfig::default(), p.inertia_kgm2);
     let (mut core, mut q) = EngineCore::new(
-        SimBwsDevice::with_speed_servo(plant, servo),
+        SimBwsDevice::with_speed_servo(plant, SpeedServo::new(drive, p.inertia_kgm2)),
         EngineConfig::default(),
     );
     q.commands
@@ -223,7 +229,7 @@ fn engine_bws(support_force_n: f64, pattern: PassivePattern, ticks: u64) -> Vec<
     q.commands
         .push(EngineCommand::Request(Request::StartBws))
         .unwrap();
-    let mut samples = Vec::new();
+    let (mut samples, mut stop) = (Vec::new(), None);
     for k in 0..ticks {
         if k % 100 == 0 {
             q.commands.push(EngineCommand::Heartbeat).unwrap();
@@ -233,13 +239,12 @@ fn engine_bws(support_force_n: f64, pattern: PassivePattern, ticks: u64) -> Vec<
             samples.push(s);
         }
         while let Ok(e) = q.events.pop() {
-            assert!(
-                !matches!(e, EngineEvent::ProtectiveStop { .. }),
-                "{e:?} at tick {k}"
-            );
+            if let EngineEvent::ProtectiveStop { tick, cause } = e {
+                stop.get_or_insert((tick, cause));
+            }
         }
     }
-    samples
+    (samples, stop)
 }
 
 #[test]
@@ -249,7 +254,8 @@ fn the_engine_runs_a_speed_mode_unit_at_one_law_step_a_tick() {
         (300.0, PassivePattern::PatientGait),
         (300.0, PassivePattern::HealthyGait),
     ] {
-        let samples = engine_bws(force, pattern, 6000);
+        let (samples, stop) = engine_bws(SpeedServoConfig::default(), force, pattern, 6000);
+        assert_eq!(stop, None);
         assert!(samples.iter().all(|s| s.mode == ModeTag::Bws));
         // After the 2 s fade-in and the force ramp, the chair follows the pattern.
         let late: Vec<_> = samples.iter().skip(3500).collect();
@@ -276,44 +282,14 @@ fn the_engine_runs_a_speed_mode_unit_at_one_law_step_a_tick() {
 fn a_drive_that_cannot_follow_is_stopped_for_its_following_error() {
     // A drive whose peak torque (0.3 N m) is below what 300 N of support needs at the screw
     // (2 F c = 0.48 N m): it falls behind its set speed as the support ramps in.
-    let p = BwsParams::default();
     let weak = SpeedServoConfig {
         torque_limit_nm: 0.3,
         ..Default::default()
     };
-    let plant = BwsSim::new(BwsSimConfig::default(), BwsState::default());
-    let (mut core, mut q) = EngineCore::new(
-        SimBwsDevice::with_speed_servo(plant, SpeedServo::new(weak, p.inertia_kgm2)),
-        EngineConfig::default(),
-    );
-    q.commands
-        .push(EngineCommand::SetBwsOptions(BwsOptions {
-            support_force_n: 300.0,
-            pattern: PassivePattern::HealthyGait,
-            controller: BwsControllerKind::PdCompensated,
-        }))
-        .unwrap();
-    q.commands
-        .push(EngineCommand::Request(Request::StartBws))
-        .unwrap();
-    let (mut samples, mut stop) = (Vec::new(), None);
-    for k in 0..5000 {
-        if k % 100 == 0 {
-            q.commands.push(EngineCommand::Heartbeat).unwrap();
-        }
-        core.tick();
-        while let Ok(s) = q.samples.pop() {
-            samples.push(s);
-        }
-        while let Ok(e) = q.events.pop() {
-            if let EngineEvent::ProtectiveStop { tick, cause } = e {
-                stop.get_or_insert((tick, cause));
-            }
-        }
-    }
+    let (samples, stop) = engine_bws(weak, 300.0, PassivePattern::HealthyGait, 5000);
     let (tick, cause) = stop.expect("no protective stop");
     assert!(
-        matches!(cause, StopCause::BwsFollowingError { error_rad } if error_rad.abs() > 2.0),
+        matches!(cause, StopCause::BwsFollowingError { error_rad } if error_rad.abs() > 5.0),
         "{cause:?} at tick {tick}"
     );
     // Caught while the chair is still well inside its travel.

@@ -47,11 +47,13 @@ impl BwsGains {
     /// Gains for the speed-mode cascade the hardware runs (the PC's law at 1 kHz, the
     /// drive's speed loop inside it). The seed's hardware ran with "experimentally selected
     /// settings", not Table 2, and Table 2 cannot work there: held over 1 ms as a set speed,
-    /// the law does not track at all (it diverges, or errs by more than the pattern's swing).
+    /// the law does not track at all (it diverges, or errs by more than 2 mm).
     /// Eq. (10) feeds the motor angle back into the set speed at `k_s / b_s` = 323 1/s, a rate
-    /// fixed by the plant; with `lambda_a` on top the loop must stay stable for up to three
-    /// ticks of link latency, which `lambda_a = lambda_p = 30` does and `lambda_a = 120` does
-    /// not (`tests/bws_speed_mode.rs`).
+    /// fixed by the plant, so latency limits the loop. These gains track eq. (20) to 0.15 mm
+    /// with up to two ticks between reading and drive on a 3000 rad/s drive, and hold the
+    /// chair against a load the law does not know with `k_p lambda_p / 2` = 30 N/mm; softer
+    /// ones (`lambda_p` 30, `k_p` 120) allow a tick more at a sixteenth of the stiffness
+    /// (`tests/bws_speed_mode.rs`).
     pub fn speed_mode() -> Self {
         Self {
             lambda_a: 30.0,

@@ -1145,14 +1145,18 @@ impl<D: Device> EngineCore<D> {
             sp.x_m += self.bws_x_zero_m;
             // No torque blend here: the same law runs in Idle and BWS, and it must see its
             // own output. Its inputs change smoothly instead (pattern fade-in, force ramp).
-            // A speed-mode unit's law steps once per new frame: a board that skips a sample
-            // must not make eq. (12) integrate a frozen state (its set speed is held).
-            let repeated = drive == BwsDrive::Speed && reading.time_s == self.last_bws_reading_s;
+            // A speed-mode unit's law steps once per new frame, over the board's own time
+            // since the last one: a tick without a frame must not make eq. (12) integrate a
+            // frozen state, and a tick with two must not lose one's worth of `phi_d`.
+            let since = reading.time_s - self.last_bws_reading_s;
             self.last_bws_reading_s = reading.time_s;
-            let mut out = if repeated {
-                self.last_bws_out
-            } else {
-                self.bws.step(&reading.state(), &sp, self.bws_force_n, h)
+            let mut out = match drive {
+                BwsDrive::Speed if since == 0.0 => self.last_bws_out,
+                BwsDrive::Speed if since > 0.0 && since < 0.1 => {
+                    self.bws
+                        .step(&reading.state(), &sp, self.bws_force_n, since)
+                }
+                _ => self.bws.step(&reading.state(), &sp, self.bws_force_n, h),
             };
             self.last_bws_out = out;
             let set_speed = self.bws.set_speed(&out);
