@@ -85,22 +85,7 @@ async fn train_run_review_and_export_over_http() {
     assert_eq!(status, 201, "{body}");
     let training = body["session_id"].as_i64().unwrap();
     // 4 s of training: the gait's period.
-    therapist
-        .wait_for(
-            &format!("/api/sessions/{training}"),
-            Duration::from_secs(20),
-            |s| s["sample_count"].as_i64().unwrap() >= 4000,
-        )
-        .await;
-    let (status, body) = therapist.post_empty("/api/device/stop").await;
-    assert_eq!(status, 200, "{body}");
-    let session = therapist
-        .wait_for(
-            &format!("/api/sessions/{training}"),
-            Duration::from_secs(5),
-            |s| !s["outcome"].is_null(),
-        )
-        .await;
+    let session = therapist.record_then_stop(training, 4000).await;
     assert_eq!(session["outcome"], "completed");
     assert_eq!(session["mode"], "training");
     let (_, trajectories) = therapist

@@ -152,21 +152,7 @@ async fn body_weight_support_at_a_share_of_the_patients_weight() {
 /// Lets the session `id` record 5 s (the support ramps up at 200 N/s and the pattern fades
 /// in over 2 s), stops it, and returns it, completed.
 async fn five_seconds_of_support(admin: &common::Client, id: i64) -> serde_json::Value {
-    admin
-        .wait_for(
-            &format!("/api/sessions/{id}"),
-            Duration::from_secs(20),
-            |s| s["sample_count"].as_i64().unwrap() >= 5000,
-        )
-        .await;
-    admin.post_empty("/api/device/stop").await;
-    let session = admin
-        .wait_for(
-            &format!("/api/sessions/{id}"),
-            Duration::from_secs(5),
-            |s| !s["outcome"].is_null(),
-        )
-        .await;
+    let session = admin.record_then_stop(id, 5000).await;
     assert_eq!(session["outcome"], "completed", "{session}");
     session
 }

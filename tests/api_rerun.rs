@@ -34,22 +34,8 @@ async fn session_and_live_recordings_read_back_equal_to_the_stored_samples() {
         .await;
     assert_eq!(status, 201, "{body}");
     let id = body["session_id"].as_i64().unwrap();
-    admin
-        .wait_for(
-            &format!("/api/sessions/{id}"),
-            Duration::from_secs(20),
-            |s| s["sample_count"].as_i64().unwrap() >= 1500,
-        )
-        .await;
-    admin.post_empty("/api/device/stop").await;
+    let session = admin.record_then_stop(id, 1500).await;
     drop(alive);
-    let session = admin
-        .wait_for(
-            &format!("/api/sessions/{id}"),
-            Duration::from_secs(5),
-            |s| !s["outcome"].is_null(),
-        )
-        .await;
 
     let response = admin
         .http

@@ -246,6 +246,20 @@ impl Client {
         }
     }
 
+    /// Lets session `id` record `samples` ticks, stops the device (asserting the stop was
+    /// taken), and returns the session once it has its outcome.
+    pub async fn record_then_stop(&self, id: i64, samples: i64) -> Value {
+        let path = format!("/api/sessions/{id}");
+        self.wait_for(&path, Duration::from_secs(20), |s| {
+            s["sample_count"].as_i64().is_some_and(|n| n >= samples)
+        })
+        .await;
+        let (status, body) = self.post_empty("/api/device/stop").await;
+        assert_eq!(status, 200, "{body}");
+        self.wait_for(&path, Duration::from_secs(5), |s| !s["outcome"].is_null())
+            .await
+    }
+
     /// Sends the holder's heartbeat every 100 ms until the returned guard is dropped.
     pub fn keep_alive(&self) -> KeepAlive {
         let client = self.clone();
