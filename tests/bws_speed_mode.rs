@@ -13,6 +13,7 @@ use rehab_console::control::trajectory::PassivePattern;
 use rehab_console::device::sim::bws::{BwsSim, BwsSimConfig};
 use rehab_console::device::sim::device::SimBwsDevice;
 use rehab_console::device::sim::servo::{SpeedServo, SpeedServoConfig};
+use rehab_console::device::{Actuation, BwsDrive, Device, DeviceError, DeviceKind, Reading};
 use rehab_console::engine::core::{
     BwsOptions, EngineCommand, EngineConfig, EngineCore, EngineEvent, EngineSample, ModeTag,
 };
@@ -213,12 +214,22 @@ fn engine_bws(
     pattern: PassivePattern,
     ticks: u64,
 ) -> (Vec<EngineSample>, Option<(u64, StopCause)>) {
+    engine_bws_on(speed_mode_unit(drive), support_force_n, pattern, ticks)
+}
+
+fn speed_mode_unit(drive: SpeedServoConfig) -> SimBwsDevice {
     let p = BwsParams::default();
     let plant = BwsSim::new(BwsSimConfig::default(), BwsState::default());
-    let (mut core, mut q) = EngineCore::new(
-        SimBwsDevice::with_speed_servo(plant, SpeedServo::new(drive, p.inertia_kgm2)),
-        EngineConfig::default(),
-    );
+    SimBwsDevice::with_speed_servo(plant, SpeedServo::new(drive, p.inertia_kgm2))
+}
+
+fn engine_bws_on<D: Device>(
+    device: D,
+    support_force_n: f64,
+    pattern: PassivePattern,
+    ticks: u64,
+) -> (Vec<EngineSample>, Option<(u64, StopCause)>) {
+    let (mut core, mut q) = EngineCore::new(device, EngineConfig::default());
     q.commands
         .push(EngineCommand::SetBwsOptions(BwsOptions {
             support_force_n,
@@ -299,4 +310,100 @@ fn a_drive_that_cannot_follow_is_stopped_for_its_following_error() {
         "stopped at tick {tick}, chair at {:.2} mm",
         at_stop.bws.x * 1e3
     );
+}
+
+/// The speed-mode unit behind an engine that stalls once: after its `stall_after`-th command
+/// the drive holds that set speed for `stall_ms` more milliseconds before the engine runs
+/// again, as a board's drive does while the PC's thread is descheduled.
+struct StalledEngine {
+    unit: SimBwsDevice,
+    stall_after: u64,
+    stall_ms: u32,
+    commands: u64,
+}
+
+impl Device for StalledEngine {
+    fn kind(&self) -> DeviceKind {
+        self.unit.kind()
+    }
+
+    fn bws_drive(&self) -> BwsDrive {
+        self.unit.bws_drive()
+    }
+
+    fn read(&mut self) -> Result<Reading, DeviceError> {
+        self.unit.read()
+    }
+
+    fn write(&mut self, actuation: &Actuation, dt: f64) -> Result<(), DeviceError> {
+        self.unit.write(actuation, dt)?;
+        self.commands += 1;
+        if self.commands == self.stall_after {
+            for _ in 0..self.stall_ms {
+                self.unit.write(actuation, 1e-3)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn a_stalled_engine_finds_the_set_point_where_the_drive_has_carried_the_unit() {
+    // While the engine is descheduled the board's drive goes on at the last set speed. The
+    // pattern and eq. (12) must go on with it, on the board's clock; a set-point that waited
+    // for the engine leaves the motor ahead by the set speed times the stall (measured with
+    // the set-point on the engine's clock: 10 ms stalls stopped 4 of these 20 sessions for
+    // their following error, 40 ms stalls 17). Stalls at 20 phases of the 0.7 Hz gait,
+    // after the fade-in and the force ramp, at 300 N of support.
+    let (baseline, _) = engine_bws(
+        SpeedServoConfig::default(),
+        300.0,
+        PassivePattern::PatientGait,
+        6000,
+    );
+    for (stall_ms, worst_motor_rad, worst_passive_m) in [
+        (5, 0.05, 2e-5),
+        (10, 0.2, 5e-5),
+        (20, 1.5, 1.5e-4),
+        (25, 3.0, 2.5e-4),
+    ] {
+        let (mut e_a, mut e_p) = (0.0_f64, 0.0_f64);
+        for k in 0..20 {
+            let stall_after = 4000 + k * 72;
+            let stalled = StalledEngine {
+                unit: speed_mode_unit(SpeedServoConfig::default()),
+                stall_after,
+                stall_ms,
+                commands: 0,
+            };
+            let (samples, stop) = engine_bws_on(stalled, 300.0, PassivePattern::PatientGait, 6000);
+            assert_eq!(
+                stop, None,
+                "{stall_ms} ms stall after command {stall_after}"
+            );
+            // The pattern's clock jumped with the board's: right after the stall the
+            // set-point is where an unstalled session's is `stall_ms` ticks later.
+            let sa = stall_after as usize;
+            let unstalled = baseline[sa + stall_ms as usize].bws.x_d;
+            assert!(
+                (samples[sa].bws.x_d - unstalled).abs() < 1e-9,
+                "{stall_ms} ms stall: set-point {} m, unstalled {unstalled} m",
+                samples[sa].bws.x_d
+            );
+            let after = &samples[sa..];
+            e_a = e_a.max(after.iter().map(|s| s.bws.e_a.abs()).fold(0.0, f64::max));
+            e_p = e_p.max(after.iter().map(|s| s.bws.e_p.abs()).fold(0.0, f64::max));
+        }
+        eprintln!(
+            "{stall_ms} ms stalls: worst motor error {e_a:.3} rad, passive error {e_p:.2e} m"
+        );
+        assert!(
+            e_a < worst_motor_rad,
+            "{stall_ms} ms stalls: motor error {e_a} rad"
+        );
+        assert!(
+            e_p < worst_passive_m,
+            "{stall_ms} ms stalls: passive error {e_p} m"
+        );
+    }
 }

@@ -736,7 +736,17 @@ fn a_board_fault_flag_stops_on_the_tick_it_is_raised_and_zero_offsets_come_from_
     let mut rig = Rig::new(device, config);
     rig.run(600, true);
     // health() is asked after read 401 has been taken, i.e. on tick 400.
-    assert_eq!(rig.stop_event(), Some((400, StopCause::DeviceFault)));
+    let cause = StopCause::BoardFault { flags: 0x4 };
+    assert_eq!(rig.stop_event(), Some((400, cause)));
+    assert_eq!(
+        cause.explain(),
+        "the device's board reported a fault: over-temperature"
+    );
+    assert_eq!(
+        StopCause::BoardFault { flags: 0x82 }.explain(),
+        "the device's board reported a fault: its command watchdog expired and released the \
+         drives, flags 0x0080"
+    );
     // The profile's offsets apply from the first tick: the limb reads zero where it starts.
     assert!(
         rig.sample_at(0).limb.q.iter().all(|v| v.abs() < 1e-4),

@@ -11,7 +11,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::sync::Mutex;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use rehab_console::control::bws::BwsControllerKind;
 use rehab_console::control::trajectory::Limb3Trajectory;
@@ -113,6 +113,7 @@ fn sim_at(
 }
 
 /// Ticks the engine at 1 kHz in this thread; `before_tick(k, queues)` may send commands.
+/// Returns how late its latest-waking tick woke: this machine's scheduling, measured.
 fn run<D: Device>(
     core: &mut EngineCore<D>,
     q: &mut EngineQueues,
@@ -120,7 +121,7 @@ fn run<D: Device>(
     mut before_tick: impl FnMut(u64, &mut EngineQueues),
     samples: &mut Vec<EngineSample>,
     events: &mut Vec<EngineEvent>,
-) {
+) -> Duration {
     // This thread is the engine thread here: the same priority and the same schedule as
     // the runtime's (a late tick starts afresh instead of bursting to catch up).
     let _ = rehab_console::engine::runtime::become_realtime();
@@ -128,9 +129,11 @@ fn run<D: Device>(
     let period = Duration::from_millis(1);
     let start = core.tick_count();
     let mut deadline = clock.now();
+    let mut worst_late = Duration::ZERO;
     for k in start..start + ticks {
         deadline += period;
         let woke = clock.wait_until(deadline);
+        worst_late = worst_late.max(woke - deadline);
         if woke > deadline + period {
             deadline = woke;
         }
@@ -146,6 +149,7 @@ fn run<D: Device>(
             events.push(e);
         }
     }
+    worst_late
 }
 
 fn first_stop(events: &[EngineEvent]) -> Option<(u64, StopCause)> {
@@ -248,6 +252,43 @@ fn every_link_fault_on_the_bws_board_reaches_the_safe_state_within_two_ticks() {
     check_every_fault(|| bws_board(tolerant_link().0));
 }
 
+#[test]
+fn a_pc_that_falls_silent_trips_the_board_watchdog_and_the_stop_names_it() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    check_board_watchdog(|| board_with(sim_at([0.1, -0.2, 0.1], vec![], None), tolerant_link().0));
+    check_board_watchdog(|| bws_board(tolerant_link().0));
+}
+
+/// The engine stops commanding for three times the board's 50 ms watchdog while the board
+/// runs on; when it ticks again, the board's frames say the drives were released, and the
+/// stop says why.
+fn check_board_watchdog<D: Device, P>(open: impl Fn() -> (D, EmulatorHandle<P>)) {
+    let (device, emu) = open();
+    let (mut core, mut q) = EngineCore::new(device, tolerant_link::<()>().1);
+    let (mut samples, mut events) = (Vec::new(), Vec::new());
+    run(&mut core, &mut q, 300, |_, _| {}, &mut samples, &mut events);
+    assert_eq!(first_stop(&events), None, "stopped before the silence");
+    let frames_before = emu.frames_sent();
+    // The silence is the stimulus here, not a wait for something to happen.
+    std::thread::sleep(Duration::from_millis(150));
+    assert!(
+        emu.frames_sent() >= frames_before + 100,
+        "the board did not run on: {} frames in 150 ms",
+        emu.frames_sent() - frames_before
+    );
+    run(&mut core, &mut q, 20, |_, _| {}, &mut samples, &mut events);
+    let (_, cause) = first_stop(&events).expect("no stop after the PC's silence");
+    assert!(
+        matches!(cause, StopCause::BoardFault { flags } if flags & 0x2 != 0),
+        "{cause:?}"
+    );
+    assert!(
+        cause.explain().contains("watchdog expired"),
+        "{}",
+        cause.explain()
+    );
+}
+
 /// Injects each fault into a fresh healthy link from `open` and checks the stop that follows.
 fn check_every_fault<D: Device, P>(open: impl Fn() -> (D, EmulatorHandle<P>)) {
     for (fault, expected, within) in fault_cases() {
@@ -263,7 +304,9 @@ fn check_every_fault<D: Device, P>(open: impl Fn() -> (D, EmulatorHandle<P>)) {
         );
         let injected_at = core.tick_count();
         emu.inject(fault);
+        let mut tick_started = Vec::new();
         for _ in 0..100 {
+            tick_started.push((core.tick_count(), Instant::now()));
             run(&mut core, &mut q, 1, |_, _| {}, &mut samples, &mut events);
             if first_stop(&events).is_some() {
                 break;
@@ -271,10 +314,19 @@ fn check_every_fault<D: Device, P>(open: impl Fn() -> (D, EmulatorHandle<P>)) {
         }
         let (tick, cause) = first_stop(&events).unwrap_or_else(|| panic!("{fault:?}: no stop"));
         assert!(expected(&cause), "{fault:?}: stopped for {cause:?}");
-        // The board acts on the fault at its next sample, up to 1 ms after the injection.
+        // Counted from the first tick after the board committed the fault (its next sample
+        // after the injection, later when this machine holds the board's thread back).
+        let committed = emu
+            .fault_committed_at()
+            .unwrap_or_else(|| panic!("{fault:?}: the board never committed it"));
+        let first_after = tick_started
+            .iter()
+            .find(|(_, started)| *started > committed)
+            .map_or(tick, |(k, _)| *k);
         assert!(
-            tick <= injected_at + 1 + within,
-            "{fault:?}: injected before tick {injected_at}, stopped at {tick}"
+            tick <= first_after + within,
+            "{fault:?}: injected before tick {injected_at}, committed before tick \
+             {first_after}, stopped at {tick}"
         );
         // Safe state: the drives hold the pose or are off.
         let s = samples.iter().find(|s| s.tick == tick).unwrap();
@@ -536,7 +588,7 @@ fn a_bws_session_over_the_wire_matches_the_simulated_speed_mode_unit() {
     let (device, emu) = bws_board(link);
     let (mut core, mut q) = EngineCore::new(device, engine);
     let (mut wire, mut wire_events) = (Vec::new(), Vec::new());
-    run(
+    let settling = run(
         &mut core,
         &mut q,
         300,
@@ -545,17 +597,22 @@ fn a_bws_session_over_the_wire_matches_the_simulated_speed_mode_unit() {
         &mut wire_events,
     );
     start(&mut q);
-    run(
+    let late = settling.max(run(
         &mut core,
         &mut q,
         6000,
         |_, _| {},
         &mut wire,
         &mut wire_events,
-    );
+    ));
     drop(core);
     emu.stop();
-    assert_eq!(first_stop(&wire_events), None, "{wire_events:?}");
+    println!("the engine thread woke at worst {late:?} late");
+    assert_eq!(
+        first_stop(&wire_events),
+        None,
+        "worst tick {late:?} late: {wire_events:?}"
+    );
 
     let (sim, servo) = bws_plant();
     let (mut core, mut q) = EngineCore::new(

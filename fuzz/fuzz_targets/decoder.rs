@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use rehab_console::device::protocol::{encode, Decoder, MAX_FRAME};
+use rehab_board_protocol::{encode, Decoder, MAX_FRAME};
 
 fuzz_target!(|data: &[u8]| {
     let Some((&split, rest)) = data.split_first() else { return };

@@ -126,6 +126,8 @@ pub struct BwsController {
     /// `(F, m_Z, 1 / m_Z)` for the last support force, so a step does not divide.
     passive_mass: (f64, f64, f64),
     phi_d: f64,
+    /// The previous step's `phi_d'`, which eq. (12) integrates over the time since it.
+    phi_d_dot: f64,
 }
 
 impl BwsController {
@@ -141,12 +143,14 @@ impl BwsController {
                 1.0 / model.passive_mass_kg(0.0),
             ),
             phi_d: 0.0,
+            phi_d_dot: 0.0,
         }
     }
 
     /// Sets `phi_d` (eq. 12's integration constant), e.g. to the measured angle at start.
     pub fn reset(&mut self, phi_d: f64) {
         self.phi_d = phi_d;
+        self.phi_d_dot = 0.0;
     }
 
     pub fn kind(&self) -> BwsControllerKind {
@@ -160,9 +164,12 @@ impl BwsController {
         out.phi_d_dot + self.gains.lambda_a * out.e_a
     }
 
-    /// One control period: computes `M_Z` from the measured state, then (PD plus
-    /// compensation) advances `phi_d` by `phi_d' dt` (eq. 12, forward Euler at the control
-    /// rate).
+    /// One control step, `dt` after the previous one: (PD plus compensation) first brings
+    /// `phi_d` up to now with the previous step's `phi_d'` (eq. 12, forward Euler), then
+    /// computes `M_Z` from the measured state. At a fixed rate this is the usual update; a
+    /// speed-mode board's frames come at uneven intervals, and `phi_d` must move over the
+    /// time that actually passed since the last set speed, not the time the last step
+    /// expected.
     pub fn step(
         &mut self,
         state: &BwsState,
@@ -179,6 +186,9 @@ impl BwsController {
             self.passive_mass = (support_force_n, m, 1.0 / m);
         }
         let (_, m_z, inv_m_z) = self.passive_mass;
+        if self.kind == BwsControllerKind::PdCompensated {
+            self.phi_d += self.phi_d_dot * dt;
+        }
 
         let e_p = setpoint.x_m - state.x_m;
         let e_p_dot = setpoint.v_m_per_s - state.x_m_per_s;
@@ -239,9 +249,7 @@ impl BwsController {
             lyapunov: 0.5 * p.inertia_kgm2 * s_a * s_a + 0.5 * m_z * s_p * s_p,
             lyapunov_rate: -g.k_a * s_a * s_a - g.k_p * s_p * s_p,
         };
-        if self.kind == BwsControllerKind::PdCompensated {
-            self.phi_d += phi_d_dot * dt;
-        }
+        self.phi_d_dot = phi_d_dot;
         out
     }
 }

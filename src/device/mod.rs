@@ -4,7 +4,7 @@
 
 pub mod emulator;
 pub mod profile;
-pub mod protocol;
+pub use rehab_board_protocol as protocol;
 pub mod serial;
 pub mod sim;
 
@@ -102,9 +102,35 @@ pub struct DeviceHealth {
     pub fault_flags: u32,
 }
 
+/// What each fault bit of a board's status flags means (`docs/protocol.md`).
+const FAULT_BITS: [(u32, &str); 5] = [
+    (
+        1 << 1,
+        "its command watchdog expired and released the drives",
+    ),
+    (1 << 2, "over-temperature"),
+    (1 << 3, "over-current"),
+    (1 << 4, "an encoder fault"),
+    (1 << 5, "a load-cell ADC fault"),
+];
+
 impl DeviceHealth {
     pub fn is_ok(&self) -> bool {
         self.fault_flags == 0
+    }
+
+    /// The faults set, in words, e.g. "over-temperature, over-current".
+    pub fn describe(&self) -> String {
+        let named = FAULT_BITS
+            .iter()
+            .filter(|(bit, _)| self.fault_flags & bit != 0)
+            .map(|(_, words)| *words);
+        let unnamed = self.fault_flags & !FAULT_BITS.iter().fold(0, |all, (bit, _)| all | bit);
+        let mut words: Vec<String> = named.map(str::to_owned).collect();
+        if unnamed != 0 {
+            words.push(format!("flags {unnamed:#06x}"));
+        }
+        words.join(", ")
     }
 }
 

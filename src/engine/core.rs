@@ -261,6 +261,10 @@ pub const EVENT_QUEUE: usize = 256;
 pub const GARBAGE_QUEUE: usize = 16;
 /// Commands taken per tick, so a flood cannot stretch one.
 const COMMANDS_PER_TICK: usize = 16;
+/// The longest gap between two frames of a speed-mode board that the law steps across; a
+/// longer one (the board restarted, or the link was down far past its staleness limit) is
+/// stepped as one tick.
+const MAX_BOARD_STEP_S: f64 = 0.1;
 
 /// Counters of what the engine could not hand over.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -734,7 +738,7 @@ impl<D: Device> EngineCore<D> {
                 return self.finish_off(sample);
             }
             _ => {
-                self.stop(StopCause::DeviceFault);
+                self.stop(self.fault_cause());
                 self.drain_commands();
                 return self.finish_off(sample);
             }
@@ -1008,6 +1012,7 @@ impl<D: Device> EngineCore<D> {
             StopCause::SensorNotFinite
                 | StopCause::SensorStale
                 | StopCause::DeviceFault
+                | StopCause::BoardFault { .. }
                 | StopCause::Device { .. }
                 | StopCause::LoadCellFrozen { .. }
         );
@@ -1030,9 +1035,6 @@ impl<D: Device> EngineCore<D> {
         }
     }
 
-    /// The BWS unit's safe state: the motor holds the angle where the stop happened (the
-    /// patient stays supported: PD on the motor angle with the Table 2 gains, plus the torque
-    /// that holds the measured rope force); motor off only when the sensors cannot be trusted.
     /// The BWS law's gains for the drive this unit has.
     fn bws_gains(&self) -> BwsGains {
         match self.device.bws_drive() {
@@ -1041,6 +1043,32 @@ impl<D: Device> EngineCore<D> {
         }
     }
 
+    /// Moves the BWS pattern and its fade on by `dt`. Faded out, the pattern's clock waits:
+    /// a resume goes on from the same phase.
+    fn advance_pattern(&mut self, dt: f64) {
+        if dt <= 0.0 {
+            return;
+        }
+        if !self.bws_fade.is_off() {
+            self.bws_t_s += dt;
+        }
+        self.bws_fade.advance(dt);
+    }
+
+    /// Why a reading the engine cannot use stops it: the board's own fault bits when it set
+    /// any, else a reading of the wrong kind.
+    fn fault_cause(&self) -> StopCause {
+        match self.device.health() {
+            health if !health.is_ok() => StopCause::BoardFault {
+                flags: health.fault_flags,
+            },
+            _ => StopCause::DeviceFault,
+        }
+    }
+
+    /// The BWS unit's safe state: the motor holds the angle where the stop happened (the
+    /// patient stays supported: PD on the motor angle with the Table 2 gains, plus the torque
+    /// that holds the measured rope force); motor off only when the sensors cannot be trusted.
     fn bws_safe_state(
         &mut self,
         cause: StopCause,
@@ -1052,6 +1080,7 @@ impl<D: Device> EngineCore<D> {
             StopCause::SensorNotFinite
                 | StopCause::SensorStale
                 | StopCause::DeviceFault
+                | StopCause::BoardFault { .. }
                 | StopCause::Device { .. }
         ) {
             return Actuation::Off;
@@ -1108,7 +1137,7 @@ impl<D: Device> EngineCore<D> {
                     return self.finish_off(sample);
                 }
                 _ => {
-                    self.stop(StopCause::DeviceFault);
+                    self.stop(self.fault_cause());
                     return self.finish_off(sample);
                 }
             };
@@ -1128,9 +1157,25 @@ impl<D: Device> EngineCore<D> {
                 Mode::Bws | Mode::Paused { .. } => self.bws_options.support_force_n,
                 _ => self.bws_force_n,
             };
-            self.bws_force_n =
-                self.bws_force_ramp
-                    .advance(target_force, h, self.config.bws_force_rate_n_per_s);
+            // A speed-mode drive holds its set speed for as long as the board takes between
+            // two frames, so there the law, the pattern and its envelopes run on the board's
+            // clock: after a late tick the set-point is where the drive has carried the unit
+            // meanwhile, not a tick behind it. A tick without a new frame moves nothing.
+            let since = reading.time_s - self.last_bws_reading_s;
+            self.last_bws_reading_s = reading.time_s;
+            let step_s = match drive {
+                BwsDrive::Speed if (0.0..MAX_BOARD_STEP_S).contains(&since) => since,
+                _ => h,
+            };
+            self.bws_force_n = self.bws_force_ramp.advance(
+                target_force,
+                step_s,
+                self.config.bws_force_rate_n_per_s,
+            );
+            // The pattern's clock runs a tick ahead of this step's set-point; a frame that
+            // came late moves it on by the extra first.
+            let ahead_s = step_s.min(h);
+            self.advance_pattern(step_s - ahead_s);
             let envelope = self.bws_fade.envelope();
             let pattern = if self.bws_fade.is_off() {
                 PassivePattern::Hold
@@ -1145,18 +1190,13 @@ impl<D: Device> EngineCore<D> {
             sp.x_m += self.bws_x_zero_m;
             // No torque blend here: the same law runs in Idle and BWS, and it must see its
             // own output. Its inputs change smoothly instead (pattern fade-in, force ramp).
-            // A speed-mode unit's law steps once per new frame, over the board's own time
-            // since the last one: a tick without a frame must not make eq. (12) integrate a
+            // Once per new frame: a tick without one must not make eq. (12) integrate a
             // frozen state, and a tick with two must not lose one's worth of `phi_d`.
-            let since = reading.time_s - self.last_bws_reading_s;
-            self.last_bws_reading_s = reading.time_s;
-            let mut out = match drive {
-                BwsDrive::Speed if since == 0.0 => self.last_bws_out,
-                BwsDrive::Speed if since > 0.0 && since < 0.1 => {
-                    self.bws
-                        .step(&reading.state(), &sp, self.bws_force_n, since)
-                }
-                _ => self.bws.step(&reading.state(), &sp, self.bws_force_n, h),
+            let mut out = if step_s == 0.0 {
+                self.last_bws_out
+            } else {
+                self.bws
+                    .step(&reading.state(), &sp, self.bws_force_n, step_s)
             };
             self.last_bws_out = out;
             let set_speed = self.bws.set_speed(&out);
@@ -1198,11 +1238,7 @@ impl<D: Device> EngineCore<D> {
             } else {
                 0.0
             };
-            // Faded out, the pattern's clock waits: a resume goes on from the same phase.
-            if !self.bws_fade.is_off() {
-                self.bws_t_s += h;
-            }
-            self.bws_fade.advance(h);
+            self.advance_pattern(ahead_s);
             self.last_bws_phi = reading.phi_rad;
             sample.bws = BwsSignals::of_step(
                 &sp,

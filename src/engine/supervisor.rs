@@ -131,6 +131,10 @@ pub enum StopCause {
         force_n: f64,
     },
     DeviceFault,
+    /// The device's board set fault bits in its status (`DeviceHealth::fault_flags`).
+    BoardFault {
+        flags: u32,
+    },
     /// The device or its link failed; the error says how.
     Device {
         error: crate::device::DeviceError,
@@ -186,6 +190,10 @@ impl StopCause {
                 format!("{} at {force_n:.1} N", cuff(c))
             }
             Self::Device { error } => error.to_string(),
+            Self::BoardFault { flags } => crate::device::DeviceHealth {
+                fault_flags: *flags,
+            }
+            .describe(),
             Self::BwsSupportForce { force_n } => format!("{force_n:.0} N"),
             Self::BwsTravel { x_m } => format!("{:.1} mm", x_m * 1e3),
             Self::BwsMotorTorque { torque_nm } => format!("{torque_nm:.1} N m"),
@@ -211,6 +219,7 @@ impl StopCause {
             Self::LoadCellFrozen { .. } => "a load cell stopped changing (frozen)",
             Self::LoadCellOutOfRange { .. } => "a load cell read at or beyond full scale",
             Self::DeviceFault => "the device reported a fault",
+            Self::BoardFault { .. } => "the device's board reported a fault",
             Self::Device { .. } => "the link to the device failed",
             Self::BwsSupportForce { .. } => "the support force exceeded its limit",
             Self::BwsTravel { .. } => "the harness travelled beyond its limit",

@@ -60,6 +60,10 @@ pub struct EmulatorHandle<P> {
     faults: rtrb::Producer<BoardFault>,
     running: Arc<AtomicBool>,
     frames_sent: Arc<AtomicU64>,
+    /// When the board last committed an injected fault, in nanoseconds after `epoch`
+    /// (`u64::MAX`: none yet).
+    fault_committed_ns: Arc<AtomicU64>,
+    epoch: Instant,
     thread: Option<JoinHandle<P>>,
 }
 
@@ -71,6 +75,15 @@ impl<P> EmulatorHandle<P> {
 
     pub fn frames_sent(&self) -> u64 {
         self.frames_sent.load(Ordering::Acquire)
+    }
+
+    /// When the board committed the last fault it was told to, which is when the PC's
+    /// detection time starts (a board thread the scheduler holds back commits it late).
+    pub fn fault_committed_at(&self) -> Option<Instant> {
+        match self.fault_committed_ns.load(Ordering::Acquire) {
+            u64::MAX => None,
+            ns => Some(self.epoch + Duration::from_nanos(ns)),
+        }
     }
 
     /// Stops the board and returns its plant.
@@ -98,7 +111,13 @@ pub fn spawn<P: BoardPlant>(
     let (faults, mut fault_rx) = rtrb::RingBuffer::new(16);
     let running = Arc::new(AtomicBool::new(true));
     let frames_sent = Arc::new(AtomicU64::new(0));
-    let (flag, sent) = (Arc::clone(&running), Arc::clone(&frames_sent));
+    let fault_committed_ns = Arc::new(AtomicU64::new(u64::MAX));
+    let epoch = Instant::now();
+    let (flag, sent, committed) = (
+        Arc::clone(&running),
+        Arc::clone(&frames_sent),
+        Arc::clone(&fault_committed_ns),
+    );
     let _ = port.set_timeout(Duration::from_millis(0));
     let thread = std::thread::Builder::new()
         .name("board-emulator".into())
@@ -111,8 +130,11 @@ pub fn spawn<P: BoardPlant>(
             let mut decoder = Decoder::new();
             let mut rx = [0u8; 512];
             let mut enabled = false;
-            let mut watchdog = Duration::from_millis(50);
-            let mut last_command = Instant::now();
+            // The watchdog counts the board's own sample clock, as firmware counts its
+            // ticks: a pause of this whole machine stops both ends and trips nothing, while
+            // a PC that falls silent as the board runs on trips it.
+            let mut watchdog_s = 0.05;
+            let mut last_command_s = plant.time_s();
             let mut sequence: u16 = 0;
             let mut flags = STATUS_RESTARTED;
             let (mut drop_left, mut corrupt_next, mut swap_pending, mut silent) =
@@ -131,20 +153,22 @@ pub fn spawn<P: BoardPlant>(
                 if let Ok(n) = port.read(&mut rx) {
                     decoder.feed(&rx[..n], |f| match f.map(|f| f.message) {
                         Ok(Message::Config { watchdog_ms, .. }) => {
-                            watchdog = Duration::from_millis(u64::from(watchdog_ms));
+                            watchdog_s = f64::from(watchdog_ms) * 1e-3;
                             flags &= !STATUS_RESTARTED;
-                            last_command = Instant::now();
+                            last_command_s = plant.time_s();
                         }
                         Ok(message) => {
                             if let Some(enable) = plant.command(&message) {
                                 enabled = enable;
-                                last_command = Instant::now();
+                                last_command_s = plant.time_s();
                             }
                         }
                         Err(_) => {}
                     });
                 }
                 while let Ok(fault) = fault_rx.pop() {
+                    let ns = u64::try_from(epoch.elapsed().as_nanos()).unwrap_or(u64::MAX - 1);
+                    committed.store(ns, Ordering::Release);
                     match fault {
                         BoardFault::DropFrames(n) => drop_left += n,
                         BoardFault::CorruptNext => corrupt_next = true,
@@ -160,7 +184,7 @@ pub fn spawn<P: BoardPlant>(
                     }
                 }
                 // The plant, with the board's own watchdog.
-                let expired = last_command.elapsed() > watchdog;
+                let expired = plant.time_s() - last_command_s > watchdog_s;
                 flags = (flags & !(STATUS_WATCHDOG | STATUS_DRIVES_ON))
                     | if expired { STATUS_WATCHDOG } else { 0 }
                     | if enabled && !expired {
@@ -216,6 +240,8 @@ pub fn spawn<P: BoardPlant>(
         faults,
         running,
         frames_sent,
+        fault_committed_ns,
+        epoch,
         thread: Some(thread),
     })
 }

@@ -1,7 +1,8 @@
 //! The binary frame protocol between the PC and the robot's controller board (STM32F4 for the
-//! limb, the servo interface for the BWS unit). Specified in `docs/protocol.md`; this module is
+//! limb, the servo interface for the BWS unit). Specified in `docs/protocol.md`; this crate is
 //! its reference implementation: an allocation-free streaming decoder and an encoder into a
-//! fixed buffer.
+//! fixed buffer. It stands alone (CRC and, with the `serde` feature, serialisation), so the
+//! fuzzer builds it in seconds and a board's own tools can use it without the server.
 //!
 //! ```text
 //! 0xAA 0x55 | version | type | seq (u16 LE) | len | payload (len bytes) | CRC-16 (u16 LE)
@@ -10,7 +11,6 @@
 //! The CRC is CRC-16/IBM-3740 (CCITT-FALSE: poly 0x1021, init 0xFFFF) over version..payload.
 
 use crc::{Crc, CRC_16_IBM_3740};
-use serde::Serialize;
 
 pub const SYNC: [u8; 2] = [0xAA, 0x55];
 pub const VERSION: u8 = 1;
@@ -23,7 +23,8 @@ const HEADER: usize = 7;
 const CRC16: Crc<u16> = Crc::<u16>::new(&CRC_16_IBM_3740);
 
 /// Limb board, 1 kHz: encoders, load cells, motor currents, status.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Limb3SensorFrame {
     pub board_time_us: u32,
     pub encoder_counts: [i32; 3],
@@ -34,7 +35,8 @@ pub struct Limb3SensorFrame {
 }
 
 /// BWS interface: motor encoder, LVDT, rope load cell, servo speed.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct BwsSensorFrame {
     pub board_time_us: u32,
     pub motor_counts: i32,
@@ -44,8 +46,9 @@ pub struct BwsSensorFrame {
     pub status_flags: u16,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case", tag = "type")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case", tag = "type"))]
 pub enum Message {
     /// Board to PC.
     Limb3Sensors(Limb3SensorFrame),
@@ -182,13 +185,15 @@ impl Message {
 }
 
 /// One decoded frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Frame {
     pub sequence: u16,
     pub message: Message,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, thiserror::Error)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum DecodeError {
     #[error("CRC mismatch")]
     Crc,
@@ -235,7 +240,8 @@ pub struct Decoder {
 }
 
 /// What the decoder has seen, for diagnostics.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct DecoderStats {
     pub frames: u64,
     pub errors: u64,
