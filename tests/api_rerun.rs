@@ -115,10 +115,21 @@ async fn live_logging_reaches_a_rerun_grpc_server() {
         })
         .await;
     server.stop();
+    // Ctrl-C is how rerun is told to finish its file. A receiver started from a shell
+    // without job control inherits SIGINT ignored and would never exit: it writes as it
+    // receives, so after a bounded wait it is killed and its file read all the same.
     let _ = Command::new("kill")
         .args(["-INT", &receiver.id().to_string()])
         .status();
-    let _ = receiver.wait();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while receiver.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = receiver.kill();
+            let _ = receiver.wait();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
     assert_live_recording(&received);
 }
 

@@ -64,6 +64,8 @@ pub struct EmulatorHandle<P> {
     /// (`u64::MAX`: none yet).
     fault_committed_ns: Arc<AtomicU64>,
     epoch: Instant,
+    /// The latest the board's thread has woken for a sample, in nanoseconds.
+    worst_wake_ns: Arc<AtomicU64>,
     thread: Option<JoinHandle<P>>,
 }
 
@@ -75,6 +77,13 @@ impl<P> EmulatorHandle<P> {
 
     pub fn frames_sent(&self) -> u64 {
         self.frames_sent.load(Ordering::Acquire)
+    }
+
+    /// The latest this emulated board has woken for a sample: how long the machine held its
+    /// thread back (a real board's sample clock does not stop; a test can tell a link fault
+    /// from a stalled emulator by it).
+    pub fn worst_wake_late(&self) -> Duration {
+        Duration::from_nanos(self.worst_wake_ns.load(Ordering::Acquire))
     }
 
     /// When the board committed the last fault it was told to, which is when the PC's
@@ -113,10 +122,12 @@ pub fn spawn<P: BoardPlant>(
     let frames_sent = Arc::new(AtomicU64::new(0));
     let fault_committed_ns = Arc::new(AtomicU64::new(u64::MAX));
     let epoch = Instant::now();
-    let (flag, sent, committed) = (
+    let worst_wake_ns = Arc::new(AtomicU64::new(0));
+    let (flag, sent, committed, worst_wake) = (
         Arc::clone(&running),
         Arc::clone(&frames_sent),
         Arc::clone(&fault_committed_ns),
+        Arc::clone(&worst_wake_ns),
     );
     let _ = port.set_timeout(Duration::from_millis(0));
     let thread = std::thread::Builder::new()
@@ -144,6 +155,9 @@ pub fn spawn<P: BoardPlant>(
             while flag.load(Ordering::Acquire) {
                 deadline += period;
                 let woke = clock.wait_until(deadline);
+                let late =
+                    u64::try_from(woke.saturating_sub(deadline).as_nanos()).unwrap_or(u64::MAX);
+                worst_wake.fetch_max(late, Ordering::AcqRel);
                 // Descheduled (a VM pauses us now and then), the board samples on from now
                 // instead of sending a burst of frames the PC would take as one jump.
                 if woke > deadline + period {
@@ -242,6 +256,7 @@ pub fn spawn<P: BoardPlant>(
         frames_sent,
         fault_committed_ns,
         epoch,
+        worst_wake_ns,
         thread: Some(thread),
     })
 }
