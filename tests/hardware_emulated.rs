@@ -152,6 +152,35 @@ fn run<D: Device>(
     worst_late
 }
 
+/// A limb session over the wire on a fresh board running `sim`: `prepare` queues what the
+/// engine needs first, the limb holds for 500 ticks, then `request` runs for `ticks`.
+fn limb_session_over_the_wire(
+    sim: Limb3Sim,
+    prepare: impl Fn(&mut EngineQueues),
+    request: Request,
+    ticks: u64,
+) -> (
+    EmulatorHandle<Limb3Board>,
+    (Vec<EngineSample>, Vec<EngineEvent>),
+) {
+    let (link, engine) = tolerant_link();
+    let (device, emu) = board_with(sim, link);
+    let (mut core, mut q) = EngineCore::new(device, engine);
+    let (mut samples, mut events) = (Vec::new(), Vec::new());
+    prepare(&mut q);
+    run(&mut core, &mut q, 500, |_, _| {}, &mut samples, &mut events);
+    q.commands.push(EngineCommand::Request(request)).unwrap();
+    run(
+        &mut core,
+        &mut q,
+        ticks,
+        |_, _| {},
+        &mut samples,
+        &mut events,
+    );
+    (emu, (samples, events))
+}
+
 /// Runs a session over the wire until the emulated board kept its sample clock through it.
 /// A real board's clock does not stop, but this machine now and then holds the emulator's
 /// thread back for longer than the link's silence tolerance, and the engine then stops,
@@ -409,25 +438,14 @@ fn training_and_run_over_the_wire_match_the_simulated_device() {
 
     // Training over the wire: the emulated board's plant carries the therapist's hand.
     let (samples, events) = on_a_board_that_kept_time(|| {
-        let (link, engine) = tolerant_link();
-        let (device, emu) = board_with(sim_at(start, vec![hand.clone()], Some(&target)), link);
-        let (mut core, mut q) = EngineCore::new(device, engine);
-        let (mut samples, mut events) = (Vec::new(), Vec::new());
-        run(&mut core, &mut q, 500, |_, _| {}, &mut samples, &mut events);
-        q.commands
-            .push(EngineCommand::Request(Request::StartTraining {
+        limb_session_over_the_wire(
+            sim_at(start, vec![hand.clone()], Some(&target)),
+            |_| {},
+            Request::StartTraining {
                 joints: JointMask::ALL,
-            }))
-            .unwrap();
-        run(
-            &mut core,
-            &mut q,
+            },
             4000,
-            |_, _| {},
-            &mut samples,
-            &mut events,
-        );
-        (emu, (samples, events))
+        )
     });
     assert_eq!(first_stop(&events), None, "{events:?}");
     let table = trained_trajectory(&samples, 20).unwrap();
@@ -458,26 +476,14 @@ fn training_and_run_over_the_wire_match_the_simulated_device() {
         };
         if serial {
             (samples, events) = on_a_board_that_kept_time(|| {
-                let (link, engine) = tolerant_link();
-                let (device, emu) = board_with(sim_at(run_start, vec![], None), link);
-                let (mut core, mut q) = EngineCore::new(device, engine);
-                let (mut samples, mut events) = (Vec::new(), Vec::new());
-                send(&mut q);
-                run(&mut core, &mut q, 500, |_, _| {}, &mut samples, &mut events);
-                q.commands
-                    .push(EngineCommand::Request(Request::StartRun {
+                limb_session_over_the_wire(
+                    sim_at(run_start, vec![], None),
+                    send,
+                    Request::StartRun {
                         joints: JointMask::ALL,
-                    }))
-                    .unwrap();
-                run(
-                    &mut core,
-                    &mut q,
+                    },
                     5500,
-                    |_, _| {},
-                    &mut samples,
-                    &mut events,
-                );
-                (emu, (samples, events))
+                )
             });
         } else {
             let (mut core, mut q) = EngineCore::new(
