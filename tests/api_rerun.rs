@@ -6,6 +6,7 @@
 
 mod common;
 
+use std::os::unix::process::CommandExt;
 use std::process::Command;
 use std::time::Duration;
 
@@ -90,7 +91,9 @@ async fn live_logging_reaches_a_rerun_grpc_server() {
         .port();
     let dir = tempfile::tempdir().unwrap();
     let received = dir.path().join("received.rrd");
+    // Its own process group: `rerun` is a launcher for the real binary, and both must go.
     let mut receiver = Command::new("rerun")
+        .process_group(0)
         .args(["--port", &port.to_string(), "--save"])
         .arg(&received)
         .stdout(std::process::Stdio::null())
@@ -118,13 +121,12 @@ async fn live_logging_reaches_a_rerun_grpc_server() {
     // Ctrl-C is how rerun is told to finish its file. A receiver started from a shell
     // without job control inherits SIGINT ignored and would never exit: it writes as it
     // receives, so after a bounded wait it is killed and its file read all the same.
-    let _ = Command::new("kill")
-        .args(["-INT", &receiver.id().to_string()])
-        .status();
+    let group = format!("-{}", receiver.id());
+    let _ = Command::new("kill").args(["-INT", "--", &group]).status();
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
     while receiver.try_wait().unwrap().is_none() {
         if std::time::Instant::now() > deadline {
-            let _ = receiver.kill();
+            let _ = Command::new("kill").args(["-KILL", "--", &group]).status();
             let _ = receiver.wait();
             break;
         }
