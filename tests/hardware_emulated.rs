@@ -555,14 +555,17 @@ fn the_emulate_board_command_serves_a_board_at_a_path() {
         // Opened the way the server will: from a device profile.
         use rehab_console::device::profile::DeviceProfile;
         use rehab_console::device::Reading;
+        // With the silence tolerance this VM needs (`tolerant_link`), as the README's
+        // emulator flow sets it.
+        let silent_after_ticks = tolerant_link::<()>().0.silent_after_ticks;
         let profile = if device == "bws" {
-            DeviceProfile::SerialBws {
-                serial: SerialBwsConfig::new(port),
-            }
+            let mut serial = SerialBwsConfig::new(port);
+            serial.silent_after_ticks = silent_after_ticks;
+            DeviceProfile::SerialBws { serial }
         } else {
-            DeviceProfile::SerialLimb3 {
-                serial: SerialConfig::new(port),
-            }
+            let mut serial = SerialConfig::new(port);
+            serial.silent_after_ticks = silent_after_ticks;
+            DeviceProfile::SerialLimb3 { serial }
         };
         let mut opened = profile.open().unwrap();
         // The first reading is the board's latest, not the oldest buffered one.

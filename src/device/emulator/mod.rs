@@ -180,9 +180,15 @@ pub fn spawn<P: BoardPlant>(
                         Err(_) => {}
                     });
                 }
-                while let Ok(fault) = fault_rx.pop() {
+                let commit_now = || {
                     let ns = u64::try_from(epoch.elapsed().as_nanos()).unwrap_or(u64::MAX - 1);
                     committed.store(ns, Ordering::Release);
+                };
+                while let Ok(fault) = fault_rx.pop() {
+                    // A swap is committed when its pair goes out, a sample later.
+                    if fault != BoardFault::SwapNextTwo {
+                        commit_now();
+                    }
                     match fault {
                         BoardFault::DropFrames(n) => drop_left += n,
                         BoardFault::CorruptNext => corrupt_next = true,
@@ -226,6 +232,7 @@ pub fn spawn<P: BoardPlant>(
                 if swap_pending {
                     if let Some((first, first_len)) = held.take() {
                         swap_pending = false;
+                        commit_now();
                         let _ = port.write_all(&bytes[..len]);
                         let _ = port.write_all(&first[..first_len]);
                         sent.fetch_add(2, Ordering::AcqRel);
